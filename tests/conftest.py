@@ -1,0 +1,24 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path_factory, monkeypatch):
+    """Every test gets the shared session cache unless it sets its own (keeps the user's cache clean)."""
+    base = str(tmp_path_factory.getbasetemp())
+    if not os.environ.get("TOPOBENCH_CACHE", "").startswith(base):
+        monkeypatch.setenv("TOPOBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+def run_bench(*args, env=None, cwd=None, timeout=600):
+    """Run the real ``bench`` console entry (as a subprocess) and return the CompletedProcess."""
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "topobench.harness.cli", *map(str, args)], capture_output=True,
+                          text=True, env=e, cwd=cwd, timeout=timeout)

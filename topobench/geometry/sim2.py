@@ -1,0 +1,133 @@
+"""Sim(2) similarity transforms: closed-form Umeyama fit and a robust LMedS estimator (DESIGN §6)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from topobench.geometry.se2 import wrap
+
+__all__ = ["Sim2", "DegenerateAlignment", "umeyama", "lmeds"]
+
+
+class DegenerateAlignment(ValueError):
+    """The correspondences do not determine a similarity transform (too few, or coincident points)."""
+
+
+@dataclass(frozen=True)
+class Sim2:
+    """``p ↦ s R(φ) p + t``; ``rotation`` is the angle φ in radians."""
+
+    scale: float
+    rotation: float
+    translation: NDArray[np.float64]
+
+    @classmethod
+    def identity(cls) -> "Sim2":
+        return cls(1.0, 0.0, np.zeros(2))
+
+    @property
+    def matrix(self) -> NDArray[np.float64]:
+        """Homogeneous 3×3 matrix."""
+        c, s = np.cos(self.rotation), np.sin(self.rotation)
+        m = np.eye(3)
+        m[:2, :2] = self.scale * np.array([[c, -s], [s, c]])
+        m[:2, 2] = self.translation
+        return m
+
+    def apply(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Transform points of shape ``(..., 2)``."""
+        p = np.asarray(points, dtype=np.float64)
+        c, s = np.cos(self.rotation), np.sin(self.rotation)
+        x = self.scale * (c * p[..., 0] - s * p[..., 1]) + self.translation[0]
+        y = self.scale * (s * p[..., 0] + c * p[..., 1]) + self.translation[1]
+        return np.stack([x, y], axis=-1)
+
+    def apply_pose(self, poses: ArrayLike) -> NDArray[np.float64]:
+        """Transform SE(2) poses ``(..., 3)``: positions by the similarity, headings rotated by φ."""
+        p = np.asarray(poses, dtype=np.float64)
+        xy = self.apply(p[..., :2])
+        return np.concatenate([xy, wrap(p[..., 2:3] + self.rotation)], axis=-1)
+
+
+def _check(src: ArrayLike, dst: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    s = np.asarray(src, dtype=np.float64)
+    d = np.asarray(dst, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != 2 or s.shape != d.shape:
+        raise ValueError(f"expected two (n, 2) point arrays of equal shape, got {s.shape} and {d.shape}")
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(d))):
+        raise DegenerateAlignment("correspondences contain NaN or infinite coordinates")
+    if s.shape[0] < 2:
+        raise DegenerateAlignment(f"a Sim(2) fit needs at least 2 correspondences, got {s.shape[0]}")
+    return s, d
+
+
+def umeyama(src: ArrayLike, dst: ArrayLike) -> Sim2:
+    """Least-squares similarity mapping ``src → dst`` (Umeyama 1991), reflection-free, closed form."""
+    s, d = _check(src, dst)
+    mu_s, mu_d = s.mean(axis=0), d.mean(axis=0)
+    sc, dc = s - mu_s, d - mu_d
+    var_s = float((sc**2).sum() / s.shape[0])
+    if var_s < 1e-18:
+        raise DegenerateAlignment("source points coincide: scale and rotation are undetermined")
+    cov = dc.T @ sc / s.shape[0]
+    u, sing, vt = np.linalg.svd(cov)
+    corr = np.diag([1.0, np.sign(np.linalg.det(u) * np.linalg.det(vt)) or 1.0])
+    rot = u @ corr @ vt
+    scale = float(np.trace(np.diag(sing) @ corr) / var_s)
+    t = mu_d - scale * rot @ mu_s
+    return Sim2(scale, float(np.arctan2(rot[1, 0], rot[0, 0])), t)
+
+
+def lmeds(
+    src: ArrayLike,
+    dst: ArrayLike,
+    *,
+    max_subsets: int = 200,
+    inlier_sigmas: float = 2.5,
+    rng: np.random.Generator | None = None,
+) -> tuple[Sim2, NDArray[np.bool_]]:
+    """Least Median of Squares over 2-point minimal Sim(2) fits, then an Umeyama refit on the inliers.
+
+    All pairs are tried when there are at most ``max_subsets`` of them (always for n ≤ 10); otherwise
+    ``max_subsets`` pairs are drawn with ``rng`` (seeded by the caller; a fixed seed if absent). The score of
+    a candidate is the median squared residual; inliers are residuals ≤ ``inlier_sigmas · σ̂`` with the
+    robust scale ``σ̂ = 1.4826 (1 + 5 / (n − 2)) √median`` (Rousseeuw). Returns ``(transform, inlier_mask)``.
+    """
+    s, d = _check(src, dst)
+    n = s.shape[0]
+    if n == 2:
+        return umeyama(s, d), np.ones(2, dtype=bool)
+    n_pairs = n * (n - 1) // 2
+    if n_pairs <= max(max_subsets, 45):
+        pairs = np.array(list(combinations(range(n), 2)))
+    else:
+        gen = rng if rng is not None else np.random.default_rng(0)
+        i = gen.integers(0, n, size=max_subsets)
+        j = (i + gen.integers(1, n, size=max_subsets)) % n
+        pairs = np.stack([i, j], axis=1)
+    zs = s[:, 0] + 1j * s[:, 1]
+    zd = d[:, 0] + 1j * d[:, 1]
+    ds = zs[pairs[:, 1]] - zs[pairs[:, 0]]
+    ok = np.abs(ds) > 1e-12
+    if not np.any(ok):
+        raise DegenerateAlignment("all source points coincide")
+    pairs, ds = pairs[ok], ds[ok]
+    a = (zd[pairs[:, 1]] - zd[pairs[:, 0]]) / ds  # scale · e^{iφ}
+    t = zd[pairs[:, 0]] - a * zs[pairs[:, 0]]
+    res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2
+    med = np.median(res2, axis=1)
+    best = int(np.argmin(med))
+    sigma = 1.4826 * (1.0 + 5.0 / max(n - 2, 1)) * np.sqrt(med[best])
+    thresh = max((inlier_sigmas * sigma) ** 2, 1e-18)
+    inliers = res2[best] <= thresh
+    if inliers.sum() >= 2:
+        try:
+            return umeyama(s[inliers], d[inliers]), inliers
+        except DegenerateAlignment:
+            pass
+    ab, tb = a[best], t[best]
+    return Sim2(float(np.abs(ab)), float(np.angle(ab)), np.array([tb.real, tb.imag])), inliers

@@ -1,0 +1,171 @@
+"""The run-result store (DESIGN §3.3): one directory per run, written atomically, validated on read."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from topobench.harness.config import config_hash
+from topobench.harness.errors import UserError
+
+__all__ = ["SCHEMA_VERSION", "RunResult", "run_id", "write_result", "read_result", "iter_results",
+           "RUN_FIELDS", "METRIC_KEYS"]
+
+SCHEMA_VERSION = 1
+RUN_FIELDS = ("method", "descriptor", "ff3d", "dataset", "query", "seed", "config", "config_hash")
+METRIC_KEYS = ("ep_mean", "ep_median", "ep_p90", "eth_mean", "eth_median", "eth_p90", "auc", "map_size_mib",
+               "n_frames")
+
+
+def _slug(text: Any) -> str:
+    return re.sub(r"[^A-Za-z0-9.]+", "-", str(text)).strip("-") or "none"
+
+
+def run_id(run: Mapping[str, Any]) -> str:
+    """Readable prefix + content hash of the resolved run configuration."""
+    prefix = "_".join(_slug(run.get(k)) for k in ("method", "descriptor", "ff3d", "dataset", "query"))
+    seed = run.get("seed")
+    prefix += f"_s{seed}" if seed is not None else "_det"
+    return f"{prefix}_{run['config_hash']}"
+
+
+@dataclass
+class RunResult:
+    """A stored run (evo-style result object): metadata, metrics, timings, provenance and the frames table."""
+
+    run: dict[str, Any]
+    metrics: dict[str, Any]
+    timing: dict[str, float]
+    provenance: dict[str, Any]
+    status: str = "ok"
+    notes: list[str] = field(default_factory=list)
+    path: Path | None = None
+    _frames: pd.DataFrame | None = None
+
+    @property
+    def run_id(self) -> str:
+        return run_id(self.run)
+
+    @property
+    def frames(self) -> pd.DataFrame:
+        if self._frames is None:
+            if self.path is None or not (self.path / "frames.csv").exists():
+                raise UserError(f"run {self.run_id} has no frames.csv")
+            self._frames = pd.read_csv(self.path / "frames.csv")
+        return self._frames
+
+    def to_json(self) -> dict[str, Any]:
+        return {"schema": SCHEMA_VERSION, "run": self.run, "metrics": self.metrics, "timing": self.timing,
+                "provenance": self.provenance, "status": self.status, "notes": self.notes}
+
+    def flat(self) -> dict[str, Any]:
+        """One flat row: run fields, config keys as ``config.<section>.<key>``, metrics, ``timing.*``."""
+        from topobench.harness.config import flatten
+
+        row = {k: self.run.get(k) for k in RUN_FIELDS if k != "config"}
+        row.update({f"config.{k}": v for k, v in flatten(self.run.get("config", {})).items()})
+        row.update(self.metrics)
+        row.update({f"timing.{k}": v for k, v in self.timing.items()})
+        row["status"] = self.status
+        row["run_id"] = self.run_id
+        return row
+
+
+def write_result(out_dir: Path, result: RunResult, frames: pd.DataFrame,
+                 extra_files: Mapping[str, Path] | None = None) -> Path:
+    """Write ``out_dir/<run_id>/`` atomically: a temporary sibling directory, then a rename.
+
+    A crash (or a full disk) leaves at most a ``.tmp-*`` directory, never a finished-looking partial run.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    final = out_dir / result.run_id
+    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{result.run_id}-", dir=out_dir))
+    try:
+        frames.to_csv(tmp / "frames.csv", index=False)
+        for name, src in (extra_files or {}).items():
+            shutil.copy2(src, tmp / name)
+        with open(tmp / "result.json", "w") as fh:
+            json.dump(result.to_json(), fh, indent=1, default=_json_default)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    result.path = final
+    result._frames = frames
+    return final
+
+
+def _json_default(obj: Any) -> Any:
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
+
+
+def read_result(path: Path) -> RunResult:
+    """Read and validate ``path/result.json`` (or a ``result.json`` path); errors are :class:`UserError`."""
+    path = Path(path)
+    file = path if path.name == "result.json" else path / "result.json"
+    try:
+        data = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise UserError(f"no result.json in {file.parent}") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"cannot read result file {file}: {exc}") from None
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA_VERSION:
+        got = data.get("schema") if isinstance(data, dict) else None
+        raise UserError(f"{file}: unsupported result schema {got!r} (this topobench reads schema {SCHEMA_VERSION})")
+    for key in ("run", "metrics", "timing", "provenance"):
+        if not isinstance(data.get(key), dict):
+            raise UserError(f"{file}: malformed result, missing the {key!r} object")
+    missing = [k for k in RUN_FIELDS if k not in data["run"]]
+    if missing:
+        raise UserError(f"{file}: malformed result, run lacks {', '.join(missing)}")
+    return RunResult(data["run"], data["metrics"], data["timing"], data["provenance"],
+                     data.get("status", "ok"), list(data.get("notes", [])), file.parent)
+
+
+def iter_results(*roots: Path) -> Iterator[RunResult]:
+    """Every run under the given result directories (a run directory itself is accepted too)."""
+    for root in roots:
+        root = Path(root)
+        if not root.exists():
+            raise UserError(f"results directory {root} does not exist")
+        if (root / "result.json").exists():
+            yield read_result(root)
+            continue
+        for child in sorted(root.iterdir()):
+            if child.is_dir() and not child.name.startswith(".") and (child / "result.json").exists():
+                yield read_result(child)
+
+
+def find_existing(out_dir: Path, run: Mapping[str, Any]) -> Path | None:
+    """The finished result directory of this exact run configuration, if any (resume)."""
+    path = Path(out_dir) / run_id(run)
+    return path if (path / "result.json").exists() else None
+
+
+def make_run(method: str, descriptor: str, ff3d: str | None, dataset: str, query: str, seed: int | None,
+             config: Mapping[str, Any]) -> dict[str, Any]:
+    run = {"method": method, "descriptor": descriptor, "ff3d": ff3d, "dataset": dataset, "query": query,
+           "seed": seed, "config": dict(config)}
+    run["config_hash"] = config_hash({k: v for k, v in run.items()})
+    return run

@@ -1,0 +1,270 @@
+"""One run: dataset + descriptor + FF3D + method + query + seed → a stored, evaluated result (DESIGN §3)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from topobench import __version__
+from topobench.geometry import se2
+from topobench.harness.cache import Cache, hash_file, key_of
+from topobench.harness.config import config_hash, resolve
+from topobench.harness.errors import UserError
+from topobench.harness.metrics import pose_errors, summarize
+from topobench.harness.registry import Registry, get_registry
+from topobench.harness.results import RunResult, find_existing, make_run, read_result, write_result
+from topobench.harness.specs import Dataset, Descriptor, MethodContext, QueryFrame, Sequence
+from topobench.harness.timing import StageTimer
+
+__all__ = ["RunSpec", "execute_run", "compute_descriptors", "query_stream", "Progress"]
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass
+class RunSpec:
+    """A fully specified run. ``seed`` is None for deterministic methods, ``ff3d`` None when unused."""
+
+    method: str
+    descriptor: str
+    ff3d: str | None
+    dataset: str
+    query: str
+    seed: int | None
+    sets: dict[str, str] = field(default_factory=dict)
+
+    def label(self) -> str:
+        seed = "det" if self.seed is None else f"seed {self.seed}"
+        return f"{self.method} / {self.descriptor} / {self.ff3d or '-'} / {self.dataset}:{self.query} / {seed}"
+
+
+_HASHES: dict[tuple[str, float, int], str] = {}
+
+
+def image_hash(path: Path) -> str:
+    """sha256 of an image file, memoised by (path, mtime, size) within the process."""
+    st = os.stat(path)
+    k = (os.fspath(path), st.st_mtime, st.st_size)
+    h = _HASHES.get(k)
+    if h is None:
+        h = _HASHES[k] = hash_file(path)
+    return h
+
+
+def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, batch: int = 32,
+                        progress: Progress | None = None) -> np.ndarray:
+    """Descriptors of every frame of ``seq`` (rows in frame order), cached by descriptor fingerprint and
+    the content of the images."""
+    hashes = [image_hash(f.image_path) for f in seq.frames]
+    key = key_of("descriptors", descriptor.fingerprint, hashes)
+
+    def compute() -> dict[str, np.ndarray]:
+        out = np.zeros((len(seq.frames), descriptor.dim), np.float32)
+        for i in range(0, len(seq.frames), batch):
+            imgs = [f.load_image() for f in seq.frames[i:i + batch]]
+            out[i:i + len(imgs)] = descriptor.describe(imgs)
+            if progress:
+                progress(f"descriptors {descriptor.name} {seq.name}", min(i + batch, len(seq.frames)),
+                         len(seq.frames))
+        return {"d": out}
+
+    return cache.arrays("descriptors", key, compute)["d"]
+
+
+def fit_descriptor(descriptor: Descriptor, map_seqs: list[Sequence], cache: Cache, rng_seed: int = 0) -> None:
+    """Fit a data-dependent descriptor (e.g. the VLAD vocabulary) on the map images, cached by content."""
+    if not descriptor.needs_fit:
+        return
+    hashes = [image_hash(f.image_path) for s in map_seqs for f in s.frames]
+    key = key_of("descriptor-fit", descriptor.fingerprint, hashes, rng_seed)
+    state = cache.get_arrays("descriptor_fit", key)
+    if state is None:
+        images = (f.load_image() for s in map_seqs for f in s.frames)
+        descriptor.fit(images, rng=np.random.default_rng(rng_seed))
+        cache.put_arrays("descriptor_fit", key, descriptor.get_state())  # type: ignore[attr-defined]
+    else:
+        descriptor.set_state(state)  # type: ignore[attr-defined]
+
+
+def query_stream(seq: Sequence, descriptors: np.ndarray, stride: int = 1) -> Iterator[QueryFrame]:
+    """The query frames a method sees (no ground truth). With ``stride`` k > 1 only every k-th frame is
+    yielded and its odometry is the composition of the k skipped increments (DESIGN §6, RobotCar)."""
+    acc = se2.identity()
+    for i, f in enumerate(seq.frames):
+        acc = se2.compose(acc, f.odometry) if i else se2.identity()
+        if i % stride:
+            continue
+        yield QueryFrame(f.index, f.timestamp, f.load_image(), acc.copy(), seq.intrinsics, descriptors[i])
+        acc = se2.identity()
+
+
+def _git_sha() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _provenance(plugins: Mapping[str, Any]) -> dict[str, Any]:
+    torch = sys.modules.get("torch")
+    device = "cpu"
+    if torch is not None and torch.cuda.is_available():
+        device = torch.cuda.get_device_name(0)
+    return {"topobench_version": __version__, "git_sha": _git_sha(), "python": platform.python_version(),
+            "torch": getattr(torch, "__version__", None), "device": device, "plugins": dict(plugins),
+            "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "host": socket.gethostname()}
+
+
+def _flat_diag(diag: Mapping[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {}
+    for k, v in diag.items():
+        if isinstance(v, (list, tuple, np.ndarray)):
+            row[k] = ";".join(str(x) for x in np.asarray(v).ravel().tolist())
+        elif isinstance(v, (bool, int, float, str, np.generic)) or v is None:
+            row[k] = v
+        else:
+            row[k] = str(v)
+    return row
+
+
+class Resolved:
+    """The plugins and configuration of a run, instantiated once (a grid reuses it across seeds)."""
+
+    def __init__(self, spec: RunSpec, registry: Registry) -> None:
+        self.spec = spec
+        reg = registry
+        self.entries = {"method": reg.get("method", spec.method), "descriptor": reg.get("descriptor", spec.descriptor),
+                        "dataset": reg.get("dataset", spec.dataset)}
+        if spec.ff3d is not None:
+            self.entries["ff3d"] = reg.get("ff3d", spec.ff3d)
+        confs = {k: e.default_conf() for k, e in self.entries.items()}
+        self.core, self.overrides = resolve(spec.sets, confs)
+        self.plugin_conf = {k: {**confs[k], **self.overrides[k]} for k in confs}
+
+
+def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
+                rerun: bool = False, progress: Progress | None = None,
+                objects: dict[str, Any] | None = None) -> RunResult:
+    """Execute one run (or return the stored result of the identical configuration) and store it."""
+    registry = registry or get_registry()
+    res = Resolved(spec, registry)
+    method_entry = res.entries["method"]
+    method = method_entry.create(**res.overrides["method"])
+    sections = getattr(method, "config_sections", tuple(res.core))
+    run_config = {"core": {s: res.core[s] for s in sections if s in res.core}, **{
+        k: v for k, v in res.plugin_conf.items()}}
+    run = make_run(spec.method, spec.descriptor, spec.ff3d, spec.dataset, spec.query, spec.seed, run_config)
+    existing = find_existing(out_dir, run)
+    if existing is not None and not rerun:
+        return read_result(existing)
+
+    objects = objects if objects is not None else {}
+    t_start = time.perf_counter()
+    dkey = ("dataset", spec.dataset, config_hash(res.plugin_conf["dataset"]))
+    if dkey not in objects:
+        objects[dkey] = res.entries["dataset"].create(**res.overrides["dataset"])
+    dataset: Dataset = objects[dkey]
+    desc_key = ("descriptor", spec.descriptor, config_hash(res.plugin_conf["descriptor"]), spec.dataset)
+    if desc_key not in objects:
+        objects[desc_key] = res.entries["descriptor"].create(**res.overrides["descriptor"])
+    descriptor: Descriptor = objects[desc_key]
+    ff3d = None
+    if spec.ff3d is not None:
+        fkey = ("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))
+        if fkey not in objects:
+            objects[fkey] = res.entries["ff3d"].create(**res.overrides["ff3d"])
+        ff3d = objects[fkey]
+
+    timer = StageTimer()
+    map_seqs = dataset.map_sequences()
+    if not map_seqs or sum(len(s) for s in map_seqs) == 0:
+        raise UserError(f"dataset {spec.dataset!r} has no map frames")
+    query = dataset.query(spec.query)
+    if len(query) < 2:
+        raise UserError(f"query {spec.query!r} of {spec.dataset!r} has {len(query)} frame(s); at least 2 are "
+                        "needed (the first initialises and is not evaluated)")
+
+    fit_descriptor(descriptor, map_seqs, cache)
+    t0 = time.perf_counter()
+    map_desc = np.concatenate([compute_descriptors(descriptor, s, cache, progress=progress) for s in map_seqs])
+    map_descriptor_s = time.perf_counter() - t0
+    with timer("descriptor"):
+        q_desc = compute_descriptors(descriptor, query, cache, progress=progress)
+
+    rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
+    context = MethodContext(descriptor=descriptor, ff3d=ff3d, rng=rng, config=res.core, cache=cache, timer=timer,
+                            dataset=dataset, map_intrinsics=dataset.intrinsics)
+    map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
+                     ff3d.fingerprint if ff3d is not None else None, dataset.fingerprint,
+                     [image_hash(f.image_path) for s in map_seqs for f in s.frames],
+                     hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest())
+    t0 = time.perf_counter()
+    map_dir = cache.get_dir("maps", map_key)
+    if map_dir is None:
+        map_context = MethodContext(descriptor=descriptor, ff3d=ff3d, rng=np.random.default_rng(0),
+                                    config=res.core, cache=cache, timer=StageTimer(), dataset=dataset,
+                                    map_intrinsics=dataset.intrinsics)
+        built = method.build_map(map_seqs, map_desc, map_context)
+        map_dir = cache.put_dir("maps", map_key, built.save)
+    map_build_s = time.perf_counter() - t0
+    size = method.map_type.size_bytes(map_dir)
+    deployable = method.map_type.load(map_dir)
+
+    gt = {f.index: f.pose for f in query.frames}
+    ts = {f.index: f.timestamp for f in query.frames}
+    rows: list[dict[str, Any]] = []
+    stream = query_stream(query, q_desc, dataset.query_stride)
+    n_eval = (len(query) + dataset.query_stride - 1) // dataset.query_stride
+    it = method.localize(deployable, stream, context)
+    timer.new_frame()
+    for k, est in enumerate(it):
+        lat = timer.new_frame()
+        row = {"index": est.index, "timestamp": ts[est.index], "x": est.pose[0], "y": est.pose[1],
+               "yaw": est.pose[2], "gt_x": gt[est.index][0], "gt_y": gt[est.index][1], "gt_yaw": gt[est.index][2]}
+        row.update({f"latency_{s}_ms": 1e3 * v for s, v in lat.items()})
+        row.update(_flat_diag(est.diagnostics))
+        rows.append(row)
+        if progress:
+            progress(f"localize {spec.method} {spec.query}", k + 1, n_eval)
+    frames = pd.DataFrame(rows)
+    if frames.empty:
+        raise UserError(f"method {spec.method!r} produced no estimates for {spec.query!r}")
+    e_p, e_th = pose_errors(frames[["x", "y", "yaw"]].to_numpy(), frames[["gt_x", "gt_y", "gt_yaw"]].to_numpy())
+    frames["e_p"], frames["e_theta_deg"] = e_p, e_th
+    frames["evaluated"] = True
+    frames.loc[0, "evaluated"] = False  # the first query frame initialises the filter (sec:experiments:datasets)
+    r, delta = dataset.tolerances
+    ev = frames["evaluated"].to_numpy()
+    metrics: dict[str, Any] = summarize(e_p[ev], e_th[ev], r, delta)
+    metrics["map_size_mib"] = size / 2**20
+    metrics["tolerance_r"], metrics["tolerance_delta"] = r, delta
+    for extra in getattr(method, "summary_keys", ()):
+        if extra in frames:
+            metrics[extra] = float(pd.to_numeric(frames[extra], errors="coerce").fillna(0).sum())
+    tot = dict(timer.totals)
+    timing = {"descriptor_s": tot.pop("descriptor", 0.0), "references_s": tot.pop("references", 0.0),
+              "ff3d_s": tot.pop("ff3d", 0.0), "filter_s": tot.pop("filter", 0.0),
+              **{f"{k}_s": v for k, v in tot.items()}, "map_descriptors_s": map_descriptor_s,
+              "map_build_s": map_build_s, "total_s": time.perf_counter() - t_start,
+              "n_query_frames": len(rows)}
+    plugins = {"descriptor": descriptor.fingerprint, "ff3d": ff3d.fingerprint if ff3d else None,
+               "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]}}
+    result = RunResult(run, metrics, timing, _provenance(plugins))
+    write_result(out_dir, result, frames)
+    return result

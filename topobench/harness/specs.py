@@ -1,0 +1,277 @@
+"""The public interfaces of topobench plugins (DESIGN.md §3.2).
+
+Third-party packages implement these to add descriptors, FF3D models, methods and datasets. They are small
+and typed on purpose; ``topobench.testing`` has a conformance helper to check an implementation.
+"""
+
+from __future__ import annotations
+
+import abc
+import json
+import os
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "Descriptor",
+    "FF3DModel",
+    "FF3DFailure",
+    "FF3DOutput",
+    "Dataset",
+    "Sequence",
+    "Frame",
+    "QueryFrame",
+    "Method",
+    "DeployableMap",
+    "Estimate",
+    "MethodContext",
+    "load_image",
+    "directory_size",
+]
+
+
+def load_image(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
+    """Load an image file as an H×W×3 uint8 RGB array."""
+    import cv2
+
+    img = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"cannot read image {path}")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+# ----------------------------------------------------------------------------------------------- descriptors
+class Descriptor(abc.ABC):
+    """A global image descriptor ``φ``: images → L2-normalised rows.
+
+    Subclasses set ``name`` and ``dim`` and implement :meth:`describe`. The plugin does its own resizing,
+    normalisation and batching. ``fingerprint`` identifies the computation (family, preset, weights checksum,
+    code version) and keys every cache of its outputs.
+    """
+
+    name: str = "descriptor"
+    dim: int = 0
+    #: True when the descriptor must be fitted on the map images before use (e.g. a VLAD vocabulary).
+    needs_fit: bool = False
+
+    @abc.abstractmethod
+    def describe(self, images: list[NDArray[np.uint8]]) -> NDArray[np.float32]:
+        """Return an ``(N, dim)`` float32 array with unit-norm rows for N H×W×3 uint8 RGB images."""
+
+    def fit(self, images: Iterable[NDArray[np.uint8]], *, rng: np.random.Generator) -> None:
+        """Learn data-dependent parameters from map images (only when ``needs_fit``)."""
+        return None  # noqa: B027 - optional hook with a no-op default
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        """JSON-serialisable identity of the computation."""
+        return {"name": self.name, "dim": self.dim}
+
+
+# ---------------------------------------------------------------------------------------------------- FF3D
+class FF3DFailure(RuntimeError):
+    """The FF3D model could not produce usable poses; the filter skips the metric term for that step."""
+
+
+@dataclass
+class FF3DOutput:
+    """Camera-to-world poses (N, 4, 4) in the model frame, OpenCV axes; optional per-image confidence."""
+
+    poses: NDArray[np.float64]
+    confidence: NDArray[np.float64] | None = None
+
+
+class FF3DModel(abc.ABC):
+    """A feed-forward 3-D model ``g`` (paper ``eq:ff3d``): images → camera-to-world poses.
+
+    ``infer`` returns ``(N, 4, 4)`` float64 camera-to-world poses in the model's own frame with OpenCV camera
+    axes (x right, y down, z forward), at any scale. ``input_size`` (W, H) is the resolution the model works
+    at; map images stored for it are resized to it.
+    """
+
+    name: str = "ff3d"
+    input_size: tuple[int, int] = (518, 392)
+
+    @abc.abstractmethod
+    def infer(
+        self, images: list[NDArray[np.uint8]], intrinsics: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64] | FF3DOutput:
+        """Poses of ``images`` (first = the query). Raise :class:`FF3DFailure` when it cannot."""
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        return {"name": self.name, "input_size": list(self.input_size)}
+
+
+# ------------------------------------------------------------------------------------------------ datasets
+@dataclass(frozen=True)
+class Frame:
+    """One georeferenced image: ground-truth SE(2) pose in the map frame and the odometry increment from the
+    previous frame in its body frame (identity for the first frame)."""
+
+    index: int
+    timestamp: float
+    image_path: Path
+    pose: NDArray[np.float64]
+    odometry: NDArray[np.float64]
+
+    def load_image(self) -> NDArray[np.uint8]:
+        return load_image(self.image_path)
+
+
+@dataclass
+class Sequence:
+    """A named traversal: a list of frames and the camera intrinsics of its images (3×3) when known."""
+
+    name: str
+    frames: list[Frame]
+    intrinsics: NDArray[np.float64] | None = None
+    condition: str = ""
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def poses(self) -> NDArray[np.float64]:
+        return np.array([f.pose for f in self.frames]).reshape(-1, 3)
+
+
+class Dataset(abc.ABC):
+    """A dataset: map sequences, query sequences, tolerances and the motion-noise profile of Table 1."""
+
+    name: str = "dataset"
+    #: Evaluation tolerances (r [m], δ [deg]) of ``sec:experiments:metrics``.
+    tolerances: tuple[float, float] = (0.5, 5.0)
+    #: Motion-noise standard deviations (σx [m], σy [m], σθ [rad]) per frame (``tab:experimental_parameters``).
+    motion_noise: tuple[float, float, float] = (0.025, 0.010, 0.015)
+    #: Evaluate every k-th query frame, composing the odometry of the skipped ones (RobotCar: 10).
+    query_stride: int = 1
+
+    @abc.abstractmethod
+    def map_sequences(self) -> list[Sequence]:
+        """The map traversals."""
+
+    @abc.abstractmethod
+    def query_sequences(self) -> list[Sequence]:
+        """The query traversals, each evaluated as its own run."""
+
+    def query(self, name: str) -> Sequence:
+        for q in self.query_sequences():
+            if q.name == name:
+                return q
+        names = [q.name for q in self.query_sequences()]
+        from topobench.harness.errors import UserError
+
+        raise UserError(f"dataset {self.name!r} has no query {name!r}; its queries are {', '.join(names)}")
+
+    @property
+    def intrinsics(self) -> NDArray[np.float64] | None:
+        seqs = self.map_sequences()
+        return seqs[0].intrinsics if seqs else None
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+# ------------------------------------------------------------------------------------------------- methods
+@dataclass(frozen=True)
+class QueryFrame:
+    """What a method sees of a query frame: no ground truth."""
+
+    index: int
+    timestamp: float
+    image: NDArray[np.uint8]
+    odometry: NDArray[np.float64]
+    intrinsics: NDArray[np.float64] | None
+    descriptor: NDArray[np.float32] | None = None
+
+
+@dataclass
+class Estimate:
+    """A method's pose estimate for one query frame, with free-form per-frame diagnostics."""
+
+    index: int
+    pose: NDArray[np.float64]
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+
+def directory_size(path: str | os.PathLike[str]) -> int:
+    """Total bytes of the regular files under ``path``."""
+    total = 0
+    for root, _, files in os.walk(path):
+        for f in files:
+            total += os.path.getsize(os.path.join(root, f))
+    return total
+
+
+class DeployableMap(abc.ABC):
+    """What ``localize`` needs online; saved to a directory, measured there and loaded back."""
+
+    @abc.abstractmethod
+    def save(self, directory: Path) -> None:
+        """Write every file ``localize`` needs into ``directory`` (no pickle)."""
+
+    @classmethod
+    @abc.abstractmethod
+    def load(cls, directory: Path) -> "DeployableMap":
+        """Read a map written by :meth:`save`."""
+
+    @staticmethod
+    def size_bytes(directory: Path) -> int:
+        """Measured on-disk size of a saved map."""
+        return directory_size(directory)
+
+    @staticmethod
+    def write_json(path: Path, obj: Mapping[str, Any]) -> None:
+        path.write_text(json.dumps(obj, indent=1, sort_keys=True))
+
+
+@runtime_checkable
+class Timer(Protocol):
+    def __call__(self, stage: str) -> Any: ...
+
+
+@dataclass
+class MethodContext:
+    """What a method gets besides the map and the query stream."""
+
+    descriptor: Descriptor
+    ff3d: FF3DModel | None
+    rng: np.random.Generator
+    config: Mapping[str, Any]
+    cache: Any
+    timer: Any
+    dataset: Dataset
+    map_intrinsics: NDArray[np.float64] | None = None
+
+
+class Method(abc.ABC):
+    """A localization method: builds a deployable map offline, then localizes a query stream online."""
+
+    name: str = "method"
+    #: Whether the method calls an FF3D model (runs that do not are deduplicated across FF3D choices).
+    uses_ff3d: bool = True
+    #: Whether the method is stochastic (deterministic ones run once whatever the seeds).
+    stochastic: bool = True
+    #: Whether its deployable map keeps reference images (leaderboard underlines the smallest such map).
+    keeps_images: bool = True
+    #: The DeployableMap subclass ``localize`` expects (used to load the saved map back).
+    map_type: type[DeployableMap]
+
+    @abc.abstractmethod
+    def build_map(
+        self, map_sequences: list[Sequence], map_descriptors: NDArray[np.float32], context: MethodContext
+    ) -> DeployableMap:
+        """Build the deployable map from all map frames (concatenated in sequence order) and their descriptors."""
+
+    @abc.abstractmethod
+    def localize(
+        self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame], context: MethodContext
+    ) -> Iterator[Estimate]:
+        """Yield one :class:`Estimate` per query frame."""

@@ -1,0 +1,1 @@
+"""Leaderboards, matrices and plots over stored results (reads ``results/`` only)."""
