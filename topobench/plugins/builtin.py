@@ -17,4 +17,12 @@ def _methods(registry: Registry) -> None:
     pass
 
 
-_REGISTRARS = [_methods]
+def _datasets(registry: Registry) -> None:
+    ds = "topobench.datasets.synthetic.dataset:SyntheticDataset"
+    registry.add_dataset("synthetic-indoor", ds, conf={"kind": "indoor"},
+                         description="embedded rendered office floor (COLD-like), generated on first use")
+    registry.add_dataset("synthetic-outdoor", ds, conf={"kind": "outdoor"},
+                         description="embedded rendered streets (4Seasons/RobotCar-like), generated on first use")
+
+
+_REGISTRARS = [_methods, _datasets]
