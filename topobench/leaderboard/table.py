@@ -65,7 +65,7 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
         return json.dumps(table.to_dict("records"), indent=1, default=float)
     if fmt == "csv":
         return table.to_csv(index=False)
-    shown = table.copy()
+    shown = table.astype(object)
     for col in COLUMNS:
         for _, idx in table.groupby("dataset").groups.items():
             vals = table.loc[idx, col]

@@ -14,7 +14,28 @@ def topobench_register(registry: Registry) -> None:
 
 
 def _methods(registry: Registry) -> None:
-    pass
+    ours = "topobench.plugins.methods.ours:Ours"
+    registry.add_method("ours", ours, description="the paper: HDBSCAN places + FPS representatives + FF3D particle filter")
+    registry.add_method("ours-headings", ours, conf={"rotation": "headings"},
+                        description="ours with the Sim(2) rotation from the references' heading offsets")
+    registry.add_method("vpr-ff3d", "topobench.plugins.methods.vpr_ff3d:VprFF3D",
+                        description="baseline: top-K retrieval from the full map + FF3D + Sim(2), no filter")
+
+
+def _descriptors(registry: Registry) -> None:
+    from topobench.plugins.descriptors.effnet_gem import weights_status
+
+    vlad = "topobench.plugins.descriptors.densevlad:DenseVLAD"
+    registry.add_descriptor("densevlad", vlad, description="RootSIFT + VLAD (64 words learned on the map), 8192-d")
+    registry.add_descriptor("densevlad512", vlad, conf={"dim": 512},
+                            description="densevlad PCA-whitened to 512-d on the map")
+    registry.add_descriptor("effnet-gem", "topobench.plugins.descriptors.effnet_gem:EffNetGeM", status=weights_status,
+                            description="ImageNet EfficientNet-Lite0 (shipped wheel) + GeM, 1280-d")
+
+
+def _ff3d(registry: Registry) -> None:
+    registry.add_ff3d("opencv-sfm", "topobench.plugins.ff3d.opencv_sfm:OpenCVSfM",
+                      description="classical RootSIFT + essential matrix + PnP multi-view poses (CPU)")
 
 
 def _datasets(registry: Registry) -> None:
@@ -25,4 +46,4 @@ def _datasets(registry: Registry) -> None:
                          description="embedded rendered streets (4Seasons/RobotCar-like), generated on first use")
 
 
-_REGISTRARS = [_methods, _datasets]
+_REGISTRARS = [_descriptors, _ff3d, _methods, _datasets]

@@ -1,0 +1,183 @@
+"""The online topometric particle filter of the paper (``sec:description:localization``).
+
+Every step is vectorised over particles (numpy): no Python loop over particles or places.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from topobench.geometry import se2
+from topobench.localization.topomap import PlaceModels, pose_loglik
+
+__all__ = ["propagate", "assign_places", "place_belief", "candidate_places", "select_references",
+           "vpr_candidates", "metric_loglik", "fuse_logliks", "update_weights", "effective_sample_size",
+           "multinomial_resample", "dominant_mode", "allocate_counts", "sample_around"]
+
+
+def propagate(x: NDArray[np.float64], u: NDArray[np.float64], sigma: NDArray[np.float64],
+              rng: np.random.Generator) -> NDArray[np.float64]:
+    """``x_t = x_{t−1} ⊕ u_t ⊕ exp(η)``, ``η ~ N(0, Q)``, ``Q = diag(σ²)`` (``eq:particle_prediction``)."""
+    eta = rng.standard_normal(x.shape) * np.asarray(sigma)
+    return se2.compose(se2.compose(x, u), se2.exp(eta))
+
+
+def assign_places(x: NDArray[np.float64], places: PlaceModels) -> NDArray[np.int64]:
+    """``c = argmax_j P(x | C_j)`` for every particle (``eq:particle_cluster_assignment``)."""
+    return np.argmax(pose_loglik(x, places), axis=1)
+
+
+def place_belief(c: NDArray[np.int64], w_prev: NDArray[np.float64], n_places: int) -> NDArray[np.float64]:
+    """``b_t(j) = Σ_{n: c_n = j} w_{t−1}^n`` (``eq:cluster_belief``)."""
+    return np.bincount(c, weights=w_prev, minlength=n_places)
+
+
+def candidate_places(belief: NDArray[np.float64], tau_cl: float) -> NDArray[np.int64]:
+    """``J_t = {j : b_t(j) ≥ τ_cl b_t(j*)}`` (``eq:selected_clusters``), ordered by decreasing belief."""
+    keep = np.nonzero(belief >= tau_cl * belief.max())[0]
+    return keep[np.argsort(-belief[keep], kind="stable")]
+
+
+def vpr_candidates(app_loglik: NDArray[np.float64], tau_vpr: float) -> NDArray[np.int64]:
+    """``J_0 = {j : s_j ≥ τ_vpr s_{j*}}`` with ``s_j = P(d_0 | C_j)`` (``eq:init_vpr_regions``), in log space."""
+    keep = np.nonzero(app_loglik >= np.log(tau_vpr) + app_loglik.max())[0]
+    return keep[np.argsort(-app_loglik[keep], kind="stable")]
+
+
+def select_references(cand_desc: NDArray[np.float32], q: NDArray[np.float32], k: int = 9,
+                      d_min: float = 0.10, d_max: float = 0.50) -> list[int]:
+    """Cluster-conditioned reference selection (``alg:reference_selection``).
+
+    The candidate most similar to the query first; then, while fewer than ``k``, the unselected candidate with
+    the smallest ``δ_i = min_r d_cos(d_i, d_r)`` among those with ``d_min ≤ δ_i ≤ d_max``. Indices into
+    ``cand_desc``.
+    """
+    if len(cand_desc) == 0:
+        return []
+    c = np.asarray(cand_desc, np.float64)
+    c = c / (np.linalg.norm(c, axis=1, keepdims=True) + 1e-12)
+    qq = np.asarray(q, np.float64)
+    qq = qq / (np.linalg.norm(qq) + 1e-12)
+    first = int(np.argmax(c @ qq))
+    sel = [first]
+    delta = 1.0 - c @ c[first]
+    taken = np.zeros(len(c), bool)
+    taken[first] = True
+    while len(sel) < k:
+        valid = (~taken) & (delta >= d_min) & (delta <= d_max)
+        if not valid.any():
+            break
+        i = int(np.flatnonzero(valid)[np.argmin(delta[valid])])
+        sel.append(i)
+        taken[i] = True
+        delta = np.minimum(delta, 1.0 - c @ c[i])
+    return sel
+
+
+def metric_loglik(x: NDArray[np.float64], x_g: NDArray[np.float64], sigma_g: float) -> NDArray[np.float64]:
+    """``log ℓ_met = −d_SE(2)(x̂^g, x)² / (2σ_g²)`` (``eq:met_lik``)."""
+    return -se2.distance(x, x_g) ** 2 / (2.0 * sigma_g**2)
+
+
+def _znorm(lam: NDArray[np.float64]) -> NDArray[np.float64]:
+    sd = lam.std()
+    if not np.isfinite(sd) or sd < 1e-12:
+        return np.zeros_like(lam)
+    return (lam - lam.mean()) / sd
+
+
+def fuse_logliks(l_app: NDArray[np.float64], l_met: NDArray[np.float64] | None, alpha: float) -> NDArray[np.float64]:
+    """``λ_fuse = (1 − α) λ̃_app + α λ̃_met`` with per-term z-normalisation over the particles
+    (``eq:norm_liks``, ``eq:fused_log_lik``). Without a metric observation: the appearance term only."""
+    a = _znorm(l_app)
+    if l_met is None:
+        return a
+    return (1.0 - alpha) * a + alpha * _znorm(l_met)
+
+
+def update_weights(w: NDArray[np.float64], lam: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``w̃ = w exp(λ)``, normalised (``eq:weight_update``, ``eq:weight_normalization``), in log space."""
+    lw = np.log(np.maximum(w, 1e-300)) + lam
+    lw -= lw.max()
+    out = np.exp(lw)
+    return out / out.sum()
+
+
+def effective_sample_size(w: NDArray[np.float64]) -> float:
+    """``N_eff = 1 / Σ w²`` (``eq:effective_sample_size``)."""
+    return float(1.0 / np.sum(w * w))
+
+
+def multinomial_resample(w: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.int64]:
+    """Indices of N independent draws from the weights (inverse CDF)."""
+    cdf = np.cumsum(w)
+    cdf[-1] = 1.0
+    return np.searchsorted(cdf, rng.random(len(w)), side="right")
+
+
+def allocate_counts(pi: NDArray[np.float64], total: int) -> NDArray[np.int64]:
+    """``N_a ≈ π_a · total`` summing exactly to ``total`` (largest remainder)."""
+    raw = np.asarray(pi, float) * total
+    counts = np.floor(raw).astype(np.int64)
+    rest = total - counts.sum()
+    if rest > 0:
+        counts[np.argsort(-(raw - counts), kind="stable")[:rest]] += 1
+    return counts
+
+
+def sample_around(centers: NDArray[np.float64], counts: NDArray[np.int64], sigma: NDArray[np.float64],
+                  rng: np.random.Generator) -> NDArray[np.float64]:
+    """``counts[a]`` particles ``p_a ⊕ exp(ξ)``, ``ξ ~ N(0, diag(σ²))`` around each centre."""
+    rep = np.repeat(np.asarray(centers, float).reshape(-1, 3), counts, axis=0)
+    return se2.compose(rep, se2.exp(rng.standard_normal(rep.shape) * np.asarray(sigma)))
+
+
+def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.int64], *,
+                  cell: float, cell_yaw: float = np.radians(30.0)) -> tuple[NDArray[np.float64], int, NDArray[np.bool_]]:
+    """Pose from the dominant mode (``sec:description:particle_resampling``, DESIGN §6).
+
+    The place with the largest total weight; among its particles, the heaviest connected group of occupied
+    cells of a coarse (x, y, θ) grid (26-neighbourhood, θ wraps; O(N log N), no pairwise pass); the weighted
+    SE(2) mean of that group. Returns ``(pose, place, member mask)``.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    place = int(np.argmax(np.bincount(c, weights=w)))
+    idx = np.flatnonzero(c == place)
+    xs = x[idx]
+    nth = max(1, int(round(2 * np.pi / cell_yaw)))
+    cx = np.floor(xs[:, 0] / cell).astype(np.int64)
+    cy = np.floor(xs[:, 1] / cell).astype(np.int64)
+    ct = np.floor((xs[:, 2] + np.pi) / (2 * np.pi) * nth).astype(np.int64) % nth
+    if np.ptp(cx) <= 1 and np.ptp(cy) <= 1:  # compact: one mode (the common case, cheap)
+        members = idx
+    else:
+        span = 1 << 20
+        code = ((cx - cx.min()) * span + (cy - cy.min())) * nth + ct
+        uniq, inv = np.unique(code, return_inverse=True)
+        ux, rem = np.divmod(uniq // nth, span)
+        uy, ut = rem, uniq % nth
+        rows, cols = [], []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dt in (-1, 0, 1):
+                    if (dx, dy, dt) <= (0, 0, 0):
+                        continue
+                    nb = ((ux + dx) * span + (uy + dy)) * nth + (ut + dt) % nth
+                    pos = np.searchsorted(uniq, nb)
+                    hit = (pos < len(uniq)) & (uniq[np.minimum(pos, len(uniq) - 1)] == nb)
+                    rows.append(np.flatnonzero(hit))
+                    cols.append(pos[hit])
+        r = np.concatenate(rows)
+        cc = np.concatenate(cols)
+        g = coo_matrix((np.ones(len(r)), (r, cc)), shape=(len(uniq), len(uniq)))
+        _, comp = connected_components(g, directed=False)
+        mass = np.bincount(comp[inv], weights=w[idx])
+        members = idx[comp[inv] == int(np.argmax(mass))]
+    mask = np.zeros(len(x), bool)
+    mask[members] = True
+    wm = w[members]
+    pose = se2.weighted_mean(x[members], wm if wm.sum() > 0 else None, max_iter=5)
+    return pose, place, mask

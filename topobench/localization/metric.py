@@ -1,0 +1,89 @@
+"""The metric observation: FF3D poses → planar poses → robust Sim(2) alignment to the references' map poses
+(paper ``sec:description:metric_pose_estimation``, ``eq:metric_model_call``; DESIGN §6)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from topobench.geometry import DegenerateAlignment, Sim2, se2, sim2
+
+__all__ = ["planar_poses", "align_query", "Alignment", "ROTATION_MODES"]
+
+ROTATION_MODES = ("positions", "headings", "joint")
+
+
+def planar_poses(c2w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Camera-to-world (N, 4, 4), OpenCV axes → SE(2) (N, 3), re-anchored on image 0 (``reference/ff3d.md`` §1).
+
+    Ground plane = x–z plane of camera 0; position ``(z, −x)``, yaw ``atan2(−f_x, f_z)`` of the forward axis
+    (chart B: 0 = camera-0 heading, counter-clockwise positive). Never ``(z, x)``: that is a mirror image.
+    Rows of non-finite input stay NaN.
+    """
+    T = np.asarray(c2w, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"expected (N, 4, 4) poses, got {T.shape}")
+    if not np.all(np.isfinite(T[0])):
+        raise DegenerateAlignment("the first (query) pose is not finite")
+    R0, t0 = T[0, :3, :3], T[0, :3, 3]
+    rel_R = np.einsum("ji,njk->nik", R0, T[:, :3, :3])           # R0ᵀ R_i
+    rel_t = np.einsum("ji,nj->ni", R0, T[:, :3, 3] - t0)          # R0ᵀ (t_i − t0)
+    f = rel_R[:, :, 2]
+    return np.stack([rel_t[:, 2], -rel_t[:, 0], np.arctan2(-f[:, 0], f[:, 2])], axis=1)
+
+
+@dataclass
+class Alignment:
+    """The aligned query pose in the map frame and what the fit saw."""
+
+    pose: NDArray[np.float64]
+    transform: Sim2
+    inliers: NDArray[np.bool_]
+    residual: float      # RMS position residual of the inlier references [m]
+
+
+def _circmean(a: NDArray[np.float64]) -> float:
+    return float(np.arctan2(np.sin(a).mean(), np.cos(a).mean()))
+
+
+def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rotation: str = "positions",
+                inlier_sigmas: float = 2.5, rng: np.random.Generator | None = None) -> Alignment:
+    """Fit Sim(2) from the references' estimated planar poses ``est[1:]`` to their map poses and apply it to the
+    query ``est[0]``.
+
+    ``rotation``: ``positions`` (the paper: LMedS over Umeyama fits of positions only), ``headings`` (rotation
+    = circular mean of map yaw − estimated yaw over the position inliers, then scale and translation by least
+    squares), ``joint`` (circular mean of both rotations). References with non-finite estimates are ignored.
+    """
+    if rotation not in ROTATION_MODES:
+        raise ValueError(f"alignment rotation must be one of {ROTATION_MODES}, got {rotation!r}")
+    est = np.asarray(est, float)
+    map_poses = np.asarray(map_poses, float)
+    if not np.all(np.isfinite(est[0])):
+        raise DegenerateAlignment("the query was not registered")
+    ok = np.all(np.isfinite(est[1:]), axis=1)
+    if ok.sum() < 2:
+        raise DegenerateAlignment(f"{int(ok.sum())} usable references; at least 2 are needed")
+    src, dst = est[1:][ok], map_poses[ok]
+    t, inl = sim2.lmeds(src[:, :2], dst[:, :2], inlier_sigmas=inlier_sigmas, rng=rng)
+    if rotation != "positions":
+        phi_h = _circmean(se2.wrap(dst[inl, 2] - src[inl, 2]))
+        phi = phi_h if rotation == "headings" else _circmean(np.array([phi_h, t.rotation]))
+        c, s = np.cos(phi), np.sin(phi)
+        p = src[inl, :2] @ np.array([[c, s], [-s, c]])            # R(φ) p
+        pm, qm = p.mean(0), dst[inl, :2].mean(0)
+        den = ((p - pm) ** 2).sum()
+        if den < 1e-18:
+            raise DegenerateAlignment("reference estimates coincide")
+        scale = float(((p - pm) * (dst[inl, :2] - qm)).sum() / den)
+        if scale <= 0:
+            raise DegenerateAlignment("negative scale: the references' estimates are inconsistent")
+        t = Sim2(scale, phi, qm - scale * pm)
+    if not (0 < t.scale < np.inf):
+        raise DegenerateAlignment("degenerate scale")
+    res = t.apply(src[inl, :2]) - dst[inl, :2]
+    full = np.zeros(len(ok), bool)
+    full[np.nonzero(ok)[0][inl]] = True
+    return Alignment(t.apply_pose(est[0]), t, full, float(np.sqrt((res**2).sum(1).mean())))

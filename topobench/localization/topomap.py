@@ -1,0 +1,170 @@
+"""Offline map building of the paper (``sec:description:map``): pose features, HDBSCAN places, place models,
+farthest-point representatives, and the serialisable topometric map."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from topobench.geometry import se2
+
+__all__ = ["pose_features", "standardize", "cluster_places", "reassign_noise", "place_models",
+           "select_representatives", "PlaceModels", "appearance_loglik", "pose_loglik"]
+
+
+def pose_features(poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``f_i = [x_i, y_i, sin θ_i, cos θ_i]`` (``eq:pose_features``)."""
+    p = np.asarray(poses, float)
+    return np.stack([p[:, 0], p[:, 1], np.sin(p[:, 2]), np.cos(p[:, 2])], axis=1)
+
+
+def standardize(f: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(f − μ_f) / σ_f`` over the map (``eq:pose_feature_standardization``); constant columns are centred only."""
+    sd = f.std(axis=0)
+    return (f - f.mean(axis=0)) / np.where(sd > 1e-12, sd, 1.0)
+
+
+def reassign_noise(features: NDArray[np.float64], labels: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Assign HDBSCAN noise (label −1) to the nearest non-noise cluster centroid in standardised space
+    (``sec:description:map:hdbscan``). With no cluster at all, every sample forms one place."""
+    labels = np.asarray(labels).copy()
+    valid = np.unique(labels[labels >= 0])
+    if valid.size == 0:
+        return np.zeros_like(labels)
+    cent = np.stack([features[labels == k].mean(axis=0) for k in valid])
+    noise = labels < 0
+    if noise.any():
+        d2 = ((features[noise, None, :] - cent[None]) ** 2).sum(-1)
+        labels[noise] = valid[np.argmin(d2, axis=1)]
+    # relabel 0..M−1
+    _, labels = np.unique(labels, return_inverse=True)
+    return labels
+
+
+def cluster_places(poses: NDArray[np.float64], min_cluster_size: int = 50, min_samples: int = 15
+                   ) -> NDArray[np.int64]:
+    """Topological places: scikit-learn HDBSCAN on standardised pose features, noise reassigned."""
+    from sklearn.cluster import HDBSCAN
+
+    f = standardize(pose_features(poses))
+    if len(f) < max(min_cluster_size, 2):
+        return np.zeros(len(f), dtype=np.int64)
+    labels = HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples).fit_predict(f)
+    return reassign_noise(f, labels)
+
+
+def select_representatives(desc: NDArray[np.float32], tau: float = 0.075, min_count: int = 2) -> list[int]:
+    """Farthest-point sampling in cosine distance (``alg:representative_selection``).
+
+    Starts from the sample most similar to the normalised mean descriptor; adds the sample farthest from the
+    selected set until at least ``min_count`` are selected and the largest remaining distance is below
+    ``tau``. Returns indices into ``desc`` in selection order.
+    """
+    d = np.asarray(desc, np.float64)
+    d = d / (np.linalg.norm(d, axis=1, keepdims=True) + 1e-12)
+    n = len(d)
+    if n == 0:
+        return []
+    mean = d.mean(axis=0)
+    mean /= np.linalg.norm(mean) + 1e-12
+    first = int(np.argmax(d @ mean))
+    selected = [first]
+    delta = 1.0 - d @ d[first]               # min cosine distance to the selected set
+    delta[first] = -np.inf
+    while len(selected) < n:
+        i = int(np.argmax(delta))
+        if len(selected) >= min_count and delta[i] < tau:
+            break
+        selected.append(i)
+        delta = np.minimum(delta, 1.0 - d @ d[i])
+        delta[selected] = -np.inf
+    return selected
+
+
+@dataclass
+class PlaceModels:
+    """Per place j: ``μ_j^p``, ``Σ_j^p`` (tangent, regularised), ``μ_j^d``, ``σ²_{j,d}`` (``eq:cluster_means``,
+    ``eq:cluster_covariance``), with the precomputed inverse and log-normaliser of the pose Gaussian."""
+
+    mu_p: NDArray[np.float64]        # (M, 3)
+    cov_p: NDArray[np.float64]       # (M, 3, 3)
+    mu_d: NDArray[np.float32]        # (M, D)
+    sigma2_d: NDArray[np.float64]    # (M,)
+    counts: NDArray[np.int64]        # (M,)
+    density: str = "distance1d"
+    cov_inv: NDArray[np.float64] = field(init=False)
+    log_norm: NDArray[np.float64] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.cov_inv = np.linalg.inv(self.cov_p)
+        self.log_norm = -0.5 * (3 * np.log(2 * np.pi) + np.linalg.slogdet(self.cov_p)[1])
+
+    @property
+    def n_places(self) -> int:
+        return len(self.mu_p)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"mu_p": self.mu_p, "cov_p": self.cov_p, "mu_d": self.mu_d, "sigma2_d": self.sigma2_d,
+                "counts": self.counts}
+
+
+def place_models(poses: NDArray[np.float64], desc: NDArray[np.float32], labels: NDArray[np.int64], *,
+                 regularizer: float = 1e-6, density: str = "distance1d") -> PlaceModels:
+    """Fit every place's model from its member samples.
+
+    ``σ²_{j,d}`` is the mean squared descriptor distance to ``μ_j^d`` (``distance1d``, ALLOM's form) or that
+    divided by D (``isotropic``: ``Σ_j^d = σ² I_D``), DESIGN §6.
+    """
+    M = int(labels.max()) + 1
+    D = desc.shape[1]
+    mu_p = np.zeros((M, 3))
+    cov = np.zeros((M, 3, 3))
+    mu_d = np.zeros((M, D), np.float32)
+    s2 = np.zeros(M)
+    counts = np.bincount(labels, minlength=M)
+    for j in range(M):
+        m = labels == j
+        mu_p[j] = se2.weighted_mean(poses[m])
+        cov[j] = se2.tangent_covariance(poses[m], None, mu_p[j]) + regularizer * np.eye(3)
+        mu_d[j] = desc[m].mean(axis=0)
+        sq = ((desc[m] - mu_d[j]) ** 2).sum(axis=1).mean()
+        s2[j] = max(float(sq) / (D if density == "isotropic" else 1), 1e-8)
+    return PlaceModels(mu_p, cov, mu_d, s2, counts, density)
+
+
+def appearance_loglik(q: NDArray[np.float32], places: PlaceModels) -> NDArray[np.float64]:
+    """``log P(d | C_j)`` for every place (``eq:app_lik``; DESIGN §6 appearance density).
+
+    ``distance1d``: ``−½ (log 2π + log σ² + ‖d − μ‖² / σ²)``; ``isotropic``: ``−½ (D log 2πσ² + ‖d − μ‖² / σ²)``.
+    """
+    d2 = ((places.mu_d.astype(np.float64) - np.asarray(q, np.float64)[None]) ** 2).sum(axis=1)
+    s2 = places.sigma2_d
+    if places.density == "isotropic":
+        D = places.mu_d.shape[1]
+        return -0.5 * (D * np.log(2 * np.pi * s2) + d2 / s2)
+    return -0.5 * (np.log(2 * np.pi) + np.log(s2) + d2 / s2)
+
+
+def pose_loglik(x: NDArray[np.float64], places: PlaceModels) -> NDArray[np.float64]:
+    """``log P(x | C_j)`` (N, M): normalised 3-D Gaussian of ``log(μ_j⁻¹ x)`` with ``Σ_j^p`` (DESIGN §6)."""
+    xi = se2.log(se2.between(places.mu_p[None, :, :], np.asarray(x)[:, None, :]))   # (N, M, 3)
+    maha = np.einsum("nmi,mij,nmj->nm", xi, places.cov_inv, xi)
+    return places.log_norm[None, :] - 0.5 * maha
+
+
+def save_npz(path: Path, arrays: dict[str, Any]) -> None:
+    np.savez(path, **{k: np.asarray(v) for k, v in arrays.items()})
+
+
+def load_npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def write_json(path: Path, obj: Any) -> None:
+    path.write_text(json.dumps(obj, indent=1, sort_keys=True))

@@ -1,0 +1,247 @@
+"""Method ``ours``: HDBSCAN places + farthest-point representatives + the belief-conditioned FF3D particle
+filter of the paper (``sec:description``). Presets: ``ours`` (the paper: positions-only Sim(2) rotation) and
+``ours-headings`` (rotation from the references' heading offsets, DESIGN §6)."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from topobench.geometry import DegenerateAlignment
+from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, FF3DOutput, Method, MethodContext, QueryFrame
+from topobench.localization import filter as pf
+from topobench.localization.images import decode_image, encode_jpeg, resize_with_intrinsics
+from topobench.localization.metric import align_query, planar_poses
+from topobench.localization.topomap import (
+    PlaceModels,
+    appearance_loglik,
+    cluster_places,
+    load_npz,
+    place_models,
+    save_npz,
+    select_representatives,
+    write_json,
+)
+
+__all__ = ["Ours", "TopoMap"]
+
+
+class TopoMap(DeployableMap):
+    """The deployable topometric map: place models + representatives (resized JPEG images, poses,
+    descriptors, rescaled intrinsics). Serialised as npz/json/jpg (no pickle)."""
+
+    def __init__(self, places: PlaceModels, rep_place: np.ndarray, rep_pose: np.ndarray, rep_desc: np.ndarray,
+                 rep_K: np.ndarray | None, rep_index: np.ndarray, images: list[bytes] | None = None,
+                 image_dir: Path | None = None, meta: dict[str, Any] | None = None) -> None:
+        self.places = places
+        self.rep_place = rep_place
+        self.rep_pose = rep_pose
+        self.rep_desc = rep_desc
+        self.rep_K = rep_K
+        self.rep_index = rep_index
+        self._jpeg = images
+        self._dir = image_dir
+        self.meta = meta or {}
+        self._decoded: OrderedDict[int, np.ndarray] = OrderedDict()
+        order = np.argsort(rep_place, kind="stable")
+        self._by_place = np.split(order, np.cumsum(np.bincount(rep_place, minlength=places.n_places))[:-1])
+
+    def reps_of(self, places: Iterable[int]) -> np.ndarray:
+        """Representatives of the given places, in place order (the ordered candidate list)."""
+        parts = [self._by_place[int(j)] for j in places]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+    def image(self, r: int) -> np.ndarray:
+        hit = self._decoded.get(r)
+        if hit is None:
+            if self._dir is not None:
+                hit = decode_image(self._dir / f"{r:05d}.jpg")
+            else:
+                import cv2
+
+                buf = np.frombuffer(self._jpeg[r], np.uint8)
+                hit = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+            self._decoded[r] = hit
+            if len(self._decoded) > 512:
+                self._decoded.popitem(last=False)
+        else:
+            self._decoded.move_to_end(r)
+        return hit
+
+    def save(self, directory: Path) -> None:
+        directory = Path(directory)
+        (directory / "images").mkdir(parents=True, exist_ok=True)
+        save_npz(directory / "places.npz", self.places.arrays())
+        reps = {"rep_place": self.rep_place, "rep_pose": self.rep_pose, "rep_desc": self.rep_desc,
+                "rep_index": self.rep_index}
+        if self.rep_K is not None:
+            reps["rep_K"] = self.rep_K
+        save_npz(directory / "representatives.npz", reps)
+        write_json(directory / "meta.json", {**self.meta, "density": self.places.density,
+                                             "n_places": self.places.n_places, "n_representatives": len(self.rep_place)})
+        for r in range(len(self.rep_place)):
+            data = self._jpeg[r] if self._jpeg is not None else (self._dir / f"{r:05d}.jpg").read_bytes()
+            (directory / "images" / f"{r:05d}.jpg").write_bytes(data)
+
+    @classmethod
+    def load(cls, directory: Path) -> "TopoMap":
+        import json
+
+        directory = Path(directory)
+        meta = json.loads((directory / "meta.json").read_text())
+        p = load_npz(directory / "places.npz")
+        places = PlaceModels(p["mu_p"], p["cov_p"], p["mu_d"], p["sigma2_d"], p["counts"], meta["density"])
+        r = load_npz(directory / "representatives.npz")
+        return cls(places, r["rep_place"], r["rep_pose"], r["rep_desc"], r.get("rep_K"), r["rep_index"],
+                   image_dir=directory / "images", meta=meta)
+
+
+class Ours(Method):
+    """The paper's system. ``rotation`` overrides ``alignment.rotation`` (the ``ours-headings`` preset)."""
+
+    name = "ours"
+    uses_ff3d = True
+    stochastic = True
+    keeps_images = True
+    map_type = TopoMap
+    config_sections = ("map", "filter", "references", "appearance", "alignment")
+    summary_keys = ("metric_failed",)
+    default_conf: dict[str, Any] = {"rotation": None}
+
+    def __init__(self, rotation: str | None = None) -> None:
+        self.rotation = rotation
+
+    # ------------------------------------------------------------------------------------- offline
+    def build_map(self, map_sequences, map_descriptors, context: MethodContext) -> TopoMap:
+        """``sec:description:map``: places, place models, representatives, resized JPEG images."""
+        cfg = context.config
+        frames = [f for s in map_sequences for f in s.frames]
+        Ks = [s.intrinsics for s in map_sequences for _ in s.frames]
+        poses = np.array([f.pose for f in frames])
+        desc = np.asarray(map_descriptors, np.float32)
+        mc = cfg["map"]
+        labels = cluster_places(poses, mc["min_cluster_size"], mc["min_samples"])
+        places = place_models(poses, desc, labels, regularizer=cfg["filter"]["pose_regularizer"],
+                              density=cfg["appearance"]["density"])
+        size = context.ff3d.input_size if context.ff3d is not None else None
+        rep_idx, rep_place = [], []
+        for j in range(places.n_places):
+            members = np.flatnonzero(labels == j)
+            sel = select_representatives(desc[members], mc["tau_diversity"], mc["min_representatives"])
+            rep_idx += members[sel].tolist()
+            rep_place += [j] * len(sel)
+        rep_idx_a = np.array(rep_idx, np.int64)
+        images, rep_K = [], []
+        for i in rep_idx:
+            img = frames[i].load_image()
+            img2, K2 = resize_with_intrinsics(img, Ks[i], size or (img.shape[1], img.shape[0]))
+            images.append(encode_jpeg(img2, mc["jpeg_quality"]))
+            rep_K.append(K2)
+        K_arr = np.array(rep_K) if all(k is not None for k in rep_K) and rep_K else None
+        return TopoMap(places, np.array(rep_place, np.int64), poses[rep_idx_a], desc[rep_idx_a], K_arr, rep_idx_a,
+                       images=images, meta={"input_size": list(size) if size else None,
+                                            "n_map_frames": len(frames)})
+
+    # -------------------------------------------------------------------------------------- online
+    def _metric_observation(self, m: TopoMap, cand_places: np.ndarray, q: QueryFrame, q_img: np.ndarray,
+                            q_K: np.ndarray | None, context: MethodContext, diag: dict[str, Any]):
+        """References (``alg:reference_selection``) + FF3D (``eq:metric_model_call``) + Sim(2) alignment."""
+        cfg = context.config
+        rc = cfg["references"]
+        with context.timer("references"):
+            cands = m.reps_of(cand_places)
+            sel = pf.select_references(m.rep_desc[cands], q.descriptor, rc["k"], rc["d_min"], rc["d_max"])
+            refs = cands[sel]
+            ref_imgs = [m.image(int(r)) for r in refs]
+        diag["n_candidates"] = len(cands)
+        diag["references"] = m.rep_index[refs].tolist()
+        diag["n_references"] = len(refs)
+        if len(refs) < 2:
+            diag["metric_status"] = "too few references"
+            return None, refs
+        K = None
+        if q_K is not None and m.rep_K is not None:
+            K = np.concatenate([q_K[None], m.rep_K[refs]])
+        try:
+            with context.timer("ff3d"):
+                out = context.ff3d.infer([q_img, *ref_imgs], K)
+            poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)
+            with context.timer("alignment"):
+                al = align_query(planar_poses(poses), m.rep_pose[refs], rotation=self.rotation_mode(cfg),
+                                 inlier_sigmas=cfg["alignment"]["inlier_sigmas"])
+        except (FF3DFailure, DegenerateAlignment) as exc:
+            diag["metric_status"] = f"{type(exc).__name__}: {exc}"
+            return None, refs
+        diag["metric_status"] = "ok"
+        diag["alignment_inliers"] = int(al.inliers.sum())
+        diag["alignment_residual"] = al.residual
+        diag["x_g"] = al.pose.round(4).tolist()
+        return al.pose, refs
+
+    def rotation_mode(self, cfg) -> str:
+        return self.rotation or cfg["alignment"]["rotation"]
+
+    def localize(self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame],
+                 context: MethodContext) -> Iterator[Estimate]:
+        m: TopoMap = deployable_map  # type: ignore[assignment]
+        if context.ff3d is None:
+            raise ValueError("method 'ours' needs an FF3D model")
+        cfg = context.config
+        fc = cfg["filter"]
+        rng = context.rng
+        n_p = int(fc["n_particles"])
+        sigma = np.asarray(context.dataset.motion_noise, float) * np.sqrt(context.dataset.query_stride)
+        sigma_init = sigma * fc["init_noise_factor"]
+        cell = fc["mode_cell"] * context.dataset.tolerances[0]
+        size = context.ff3d.input_size
+        x = w = c = None
+        for t, q in enumerate(query_stream):
+            diag: dict[str, Any] = {}
+            q_img, q_K = resize_with_intrinsics(q.image, q.intrinsics, size)
+            with context.timer("filter"):
+                app_place = appearance_loglik(q.descriptor, m.places)
+            if t == 0:
+                # hybrid initialisation (sec:description:particle_initialization)
+                with context.timer("references"):
+                    J0 = pf.vpr_candidates(app_place, fc["tau_vpr"])
+                x_g, refs = self._metric_observation(m, J0, q, q_img, q_K, context, diag)
+                with context.timer("filter"):
+                    n_v = n_p if x_g is None else int(round(fc["beta"] * n_p))
+                    if len(refs) == 0:
+                        refs = m.reps_of(J0[:1])
+                    sims = np.maximum(m.rep_desc[refs].astype(np.float64) @ np.asarray(q.descriptor, np.float64), 0)
+                    pi = sims / sims.sum() if sims.sum() > 0 else np.full(len(refs), 1.0 / len(refs))
+                    parts = [pf.sample_around(m.rep_pose[refs], pf.allocate_counts(pi, n_v), sigma_init, rng)]
+                    if x_g is not None:
+                        parts.append(pf.sample_around(x_g[None], np.array([n_p - n_v]), sigma_init, rng))
+                    x = np.concatenate(parts)
+                    w = np.full(n_p, 1.0 / n_p)
+                    c = pf.assign_places(x, m.places)
+                diag.update(n_candidate_places=len(J0), candidate_places=J0.tolist())
+            else:
+                with context.timer("filter"):
+                    x = pf.propagate(x, q.odometry, sigma, rng)
+                    c = pf.assign_places(x, m.places)
+                with context.timer("references"):
+                    belief = pf.place_belief(c, w, m.places.n_places)
+                    J = pf.candidate_places(belief, fc["tau_cl"])
+                diag.update(n_candidate_places=len(J), candidate_places=J.tolist())
+                x_g, _ = self._metric_observation(m, J, q, q_img, q_K, context, diag)
+                with context.timer("filter"):
+                    l_app = app_place[c]
+                    l_met = None if x_g is None else pf.metric_loglik(x, x_g, fc["sigma_g"])
+                    w = pf.update_weights(w, pf.fuse_logliks(l_app, l_met, fc["alpha"]))
+            with context.timer("filter"):
+                pose, place, _ = pf.dominant_mode(x, w, c, cell=cell)
+                n_eff = pf.effective_sample_size(w)
+                resampled = n_eff < fc["resample_fraction"] * n_p
+                if resampled:
+                    idx = pf.multinomial_resample(w, rng)
+                    x, c, w = x[idx], c[idx], np.full(n_p, 1.0 / n_p)
+            diag.update(n_eff=round(n_eff, 2), resampled=bool(resampled), place=place,
+                        metric_failed=int(diag.get("metric_status") != "ok"))
+            yield Estimate(q.index, pose, diag)
