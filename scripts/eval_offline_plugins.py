@@ -39,7 +39,9 @@ def main():
         for s in args.set:
             k, v = s.split("=")
             if k.startswith(name + "."):
-                kw[k.split(".", 1)[1]] = type(reg.get("descriptor", name).default_conf()[k.split(".", 1)[1]])(v)
+                key = k.split(".", 1)[1]
+                default = reg.get("descriptor", name).default_conf()[key]
+                kw[key] = [int(x) for x in v.split(",")] if isinstance(default, list) else type(default)(v)
         d = reg.create("descriptor", name, **kw)
         t0 = time.perf_counter()
         fit_descriptor(d, maps, cache)
@@ -51,6 +53,8 @@ def main():
             dth = np.degrees(np.abs(se2.wrap(mp[nn, 2] - q.poses[:, 2])))
             print(f"{name:12s} {q.name:8s} Recall@1 {np.mean((dp <= tol_d) & (dth <= 45)):.3f}")
         print(f"{name:12s} descriptors {time.perf_counter() - t0:.1f} s")
+    if args.sfm_frames <= 0:
+        return
     ff3d = reg.create("ff3d", "opencv-sfm")
     radius = 3.0 if ds.tolerances[0] < 1 else 30.0
     for q in ds.query_sequences()[:3] + [maps[1]]:

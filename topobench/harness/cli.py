@@ -69,6 +69,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from topobench.harness.registry import get_registry
     from topobench.harness.results import iter_results
     from topobench.harness.runner import Resolved, RunSpec, execute_run
+    from topobench.harness.scheduler import parse_gpus, run_grid
 
     registry = get_registry()
     sets = parse_sets(args.set or [])
@@ -90,18 +91,31 @@ def cmd_run(args: argparse.Namespace) -> int:
         datasets_cache[name] = ds
         return [q.name for q in ds.query_sequences()]
 
+    for name in datasets:
+        registry.get("dataset", name)
+        queries_of(name)  # creates (generates, if needed) each dataset once, in this process
     specs = expand_grid(registry, methods=methods, descriptors=descs, ff3ds=ff3ds, datasets=datasets,
                         queries=split_list(args.query) or None, seeds=_seeds(args.seeds), sets=sets,
                         dataset_factory=queries_of)
     out = Path(args.out)
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
                   overwrite=args.overwrite)
-    progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root})")
+    gpus = parse_gpus(args.gpus)
+    workers = len(gpus) if gpus else max(1, args.workers)
+    progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root}; "
+                  f"{'GPUs ' + ','.join(gpus) if gpus else str(workers) + ' worker(s)'})")
     t0 = time.perf_counter()
     failed: list[tuple[str, str]] = []
     done = []
+    if workers > 1 or gpus:
+        report = run_grid(specs, out_dir=out, cache_kw={"root": cache.root, "enabled": cache.enabled,
+                                                         "overwrite": cache.overwrite},
+                          workers=workers, gpus=gpus, retries=args.retries, rerun=args.rerun,
+                          line=progress.line, datasets=datasets_cache)
+        done = report.done
+        failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
     objects: dict = {}
-    for i, spec in enumerate(specs, 1):
+    for i, spec in enumerate(specs if workers == 1 and not gpus else [], 1):
         progress.line(f"[{i}/{len(specs)}] {spec.label()}")
         try:
             result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=args.rerun,
@@ -220,6 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-cache", action="store_true", help="compute everything, store nothing in the cache")
     r.add_argument("--overwrite", action="store_true", help="recompute and replace cache entries")
     r.add_argument("--rerun", action="store_true", help="rerun runs whose result already exists")
+    r.add_argument("--workers", type=int, default=1, help="runs in parallel on a CPU-only machine (default 1)")
+    r.add_argument("--gpus", help="comma list of GPU ids or 'auto': one worker per GPU, pinned with "
+                   "CUDA_VISIBLE_DEVICES")
+    r.add_argument("--retries", type=int, default=1, help="retries of a run whose process crashed (default 1)")
     r.add_argument("--show-config", action="store_true", help="print the resolved configuration and exit")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.set_defaults(func=cmd_run)

@@ -52,10 +52,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "allom": {
         "n_places": 0,                 # 0 = chosen by the Davies–Bouldin minimum over places_range
-        "places_min": 4,
+        "places_min": 10,              # the authors' K in every shipped example
         "places_max": 30,
         "n_particles": 100,            # ALLOM's own code uses 100
-        "weighting": "exp",            # exp (principled) | fidelity (shifted log-likelihood)
+        "weighting": "fidelity",       # fidelity (ALLOM's shifted log-likelihood, default) | exp
         "em_max_iter": 100,
         "em_tol": 10.0,
         "pca_max_dim": 128,

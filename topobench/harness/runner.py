@@ -21,6 +21,7 @@ import pandas as pd
 from topobench import __version__
 from topobench.geometry import se2
 from topobench.harness.cache import Cache, hash_file, key_of
+from topobench.harness.cached import CachedFF3D
 from topobench.harness.config import config_hash, resolve
 from topobench.harness.errors import UserError
 from topobench.harness.metrics import pose_errors, summarize
@@ -208,7 +209,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         q_desc = compute_descriptors(descriptor, query, cache, progress=progress)
 
     rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
-    context = MethodContext(descriptor=descriptor, ff3d=ff3d, rng=rng, config=res.core, cache=cache, timer=timer,
+    ff3d_run = CachedFF3D(ff3d, cache) if ff3d is not None else None
+    context = MethodContext(descriptor=descriptor, ff3d=ff3d_run, rng=rng, config=res.core, cache=cache, timer=timer,
                             dataset=dataset, map_intrinsics=dataset.intrinsics)
     map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
                      ff3d.fingerprint if ff3d is not None else None, dataset.fingerprint,
@@ -261,6 +263,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     timing = {"descriptor_s": tot.pop("descriptor", 0.0), "references_s": tot.pop("references", 0.0),
               "ff3d_s": tot.pop("ff3d", 0.0), "filter_s": tot.pop("filter", 0.0),
               **{f"{k}_s": v for k, v in tot.items()}, "map_descriptors_s": map_descriptor_s,
+              "ff3d_calls": ff3d_run.calls if ff3d_run else 0, "ff3d_cache_hits": ff3d_run.hits if ff3d_run else 0,
               "map_build_s": map_build_s, "total_s": time.perf_counter() - t_start,
               "n_query_frames": len(rows)}
     plugins = {"descriptor": descriptor.fingerprint, "ff3d": ff3d.fingerprint if ff3d else None,

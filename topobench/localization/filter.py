@@ -134,7 +134,8 @@ def sample_around(centers: NDArray[np.float64], counts: NDArray[np.int64], sigma
 
 
 def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.int64], *,
-                  cell: float, cell_yaw: float = np.radians(30.0)) -> tuple[NDArray[np.float64], int, NDArray[np.bool_]]:
+                  cell: float, cell_yaw: float = np.radians(30.0)
+                  ) -> tuple[NDArray[np.float64], int, NDArray[np.bool_]]:
     """Pose from the dominant mode (``sec:description:particle_resampling``, DESIGN §6).
 
     The place with the largest total weight; among its particles, the heaviest connected group of occupied

@@ -54,7 +54,7 @@ def cluster_places(poses: NDArray[np.float64], min_cluster_size: int = 50, min_s
     f = standardize(pose_features(poses))
     if len(f) < max(min_cluster_size, 2):
         return np.zeros(len(f), dtype=np.int64)
-    labels = HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples).fit_predict(f)
+    labels = HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples, copy=True).fit_predict(f)
     return reassign_noise(f, labels)
 
 

@@ -15,9 +15,12 @@ def topobench_register(registry: Registry) -> None:
 
 def _methods(registry: Registry) -> None:
     ours = "topobench.plugins.methods.ours:Ours"
-    registry.add_method("ours", ours, description="the paper: HDBSCAN places + FPS representatives + FF3D particle filter")
+    registry.add_method("ours", ours,
+                        description="the paper: HDBSCAN places + FPS representatives + FF3D particle filter")
     registry.add_method("ours-headings", ours, conf={"rotation": "headings"},
                         description="ours with the Sim(2) rotation from the references' heading offsets")
+    registry.add_method("allom", "topobench.plugins.methods.allom:Allom",
+                        description="baseline ALLOM: EM places + local observation models particle filter (no FF3D)")
     registry.add_method("vpr-ff3d", "topobench.plugins.methods.vpr_ff3d:VprFF3D",
                         description="baseline: top-K retrieval from the full map + FF3D + Sim(2), no filter")
 

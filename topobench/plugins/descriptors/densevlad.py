@@ -77,11 +77,11 @@ def rootsift(desc: np.ndarray) -> np.ndarray:
 
 
 class DenseVLAD(Descriptor):
-    default_conf: dict[str, Any] = {"k": 64, "dim": 0, "sampling": "dense", "step": 6, "scales": [4, 6],
+    default_conf: dict[str, Any] = {"k": 64, "dim": 0, "sampling": "dense", "step": 12, "scales": [20, 32],
                                     "max_keypoints": 600, "train_images": 300, "train_features": 60000}
     needs_fit = True
 
-    def __init__(self, k: int = 64, dim: int = 0, sampling: str = "dense", step: int = 6,
+    def __init__(self, k: int = 64, dim: int = 0, sampling: str = "dense", step: int = 12,
                  scales: list[int] | None = None, max_keypoints: int = 600, train_images: int = 300,
                  train_features: int = 60000) -> None:
         if sampling not in ("dense", "keypoints"):
@@ -92,7 +92,7 @@ class DenseVLAD(Descriptor):
         self.dim = self.pca_dim or self.k * 128
         self.sampling = sampling
         self.step = int(step)
-        self.scales = [int(s) for s in (scales or [4, 6])]
+        self.scales = [int(s) for s in (scales or [20, 32])]
         self.max_keypoints = int(max_keypoints)
         self.train_images = int(train_images)
         self.train_features = int(train_features)

@@ -3,9 +3,10 @@
 Per image: Gaussian blur (σ ≈ 1) and a 1–99 % percentile contrast stretch, RootSIFT (contrast threshold
 0.02, the strongest ``max_features``). The query (image 0) is matched to every other view (dense
 descriptor-matrix matching, ratio 0.8 + mutual check); the initial pair is the query and the view whose
-essential-matrix inliers (RANSAC, 1 px) give the largest median triangulation angle among well-supported
-pairs; its inliers are triangulated; every other view is registered by PnP (SQPNP-RANSAC, 3 px, ≥ 15
-inliers) against those points, found through its matches to either view of the initial pair.
+essential-matrix inliers (RANSAC, 1 px) give the best support × median triangulation angle among the
+``init_candidates`` views with the most matches; its inliers are triangulated; every other view is
+registered by PnP (SQPNP-RANSAC, 3 px, ≥ 15 inliers) against those points, found through its matches to
+either view of the initial pair.
 Unregistered views get NaN poses and zero confidence; fewer than ``min_views`` registered views raise
 :class:`FF3DFailure`. OpenCV's RANSAC generator is process-global, so it is re-seeded from a hash of each
 call's inputs: a call's result never depends on call order or cache hits (DESIGN §6).
@@ -42,11 +43,11 @@ class _Features:
 class OpenCVSfM(FF3DModel):
     default_conf: dict[str, Any] = {"max_features": 1000, "ratio": 0.8, "essential_px": 1.0, "pnp_px": 3.0,
                                     "min_inliers": 15, "min_views": 3, "min_angle_deg": 1.0,
-                                    "input_size": [320, 240], "cache_size": 4096}
+                                    "init_candidates": 4, "input_size": [320, 240], "cache_size": 4096}
 
     def __init__(self, max_features: int = 1000, ratio: float = 0.8, essential_px: float = 1.0,
                  pnp_px: float = 3.0, min_inliers: int = 15, min_views: int = 3, min_angle_deg: float = 1.0,
-                 input_size: list[int] | None = None, cache_size: int = 4096) -> None:
+                 init_candidates: int = 4, input_size: list[int] | None = None, cache_size: int = 4096) -> None:
         self.name = "opencv-sfm"
         self.max_features = int(max_features)
         self.ratio = float(ratio)
@@ -55,6 +56,7 @@ class OpenCVSfM(FF3DModel):
         self.min_inliers = int(min_inliers)
         self.min_views = int(min_views)
         self.min_angle = np.radians(min_angle_deg)
+        self.init_candidates = int(init_candidates)
         self.input_size = tuple(input_size or (320, 240))
         self._sift = cv2.SIFT_create(nfeatures=self.max_features, contrastThreshold=0.02)
         self._cache: OrderedDict[str, _Features] = OrderedDict()
@@ -64,7 +66,8 @@ class OpenCVSfM(FF3DModel):
     def fingerprint(self) -> dict[str, Any]:
         return {"name": self.name, "input_size": list(self.input_size), "max_features": self.max_features,
                 "ratio": self.ratio, "essential_px": self.essential_px, "pnp_px": self.pnp_px,
-                "min_inliers": self.min_inliers, "min_views": self.min_views, "code": 1}
+                "min_inliers": self.min_inliers, "min_views": self.min_views,
+                "init_candidates": self.init_candidates, "code": 1}
 
     # ---------------------------------------------------------------------------------------- features
     def features(self, image: np.ndarray, key: str | None = None) -> _Features:
@@ -126,12 +129,13 @@ class OpenCVSfM(FF3DModel):
         if len(feats[0].pts) < self.min_inliers:
             raise FF3DFailure(f"query image has {len(feats[0].pts)} features (empty, flat or dark image)")
 
-        # 1. query ↔ each view: matches, essential matrix, relative pose, triangulation angle
+        # 1. query ↔ each view: matches; for the best-supported views, essential matrix, relative pose and
+        #    triangulation angle
         best = None
-        q_matches: dict[int, np.ndarray] = {}
-        for i in range(1, n):
-            m = self.match(feats[0].desc, feats[i].desc)
-            q_matches[i] = m
+        q_matches = {i: self.match(feats[0].desc, feats[i].desc) for i in range(1, n)}
+        order = sorted(q_matches, key=lambda i: -len(q_matches[i]))[:self.init_candidates]
+        for i in order:
+            m = q_matches[i]
             if len(m) < self.min_inliers:
                 continue
             pair = self._two_view(feats[0].pts[m[:, 0]], feats[i].pts[m[:, 1]], Ks[0], Ks[i])

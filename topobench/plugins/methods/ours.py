@@ -12,7 +12,15 @@ from typing import Any
 import numpy as np
 
 from topobench.geometry import DegenerateAlignment
-from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, FF3DOutput, Method, MethodContext, QueryFrame
+from topobench.harness.specs import (
+    DeployableMap,
+    Estimate,
+    FF3DFailure,
+    FF3DOutput,
+    Method,
+    MethodContext,
+    QueryFrame,
+)
 from topobench.localization import filter as pf
 from topobench.localization.images import decode_image, encode_jpeg, resize_with_intrinsics
 from topobench.localization.metric import align_query, planar_poses
@@ -182,6 +190,10 @@ class Ours(Method):
         diag["x_g"] = al.pose.round(4).tolist()
         return al.pose, refs
 
+    def _appearance(self, m: TopoMap, q: QueryFrame) -> np.ndarray:
+        """``log P(d_t^q | C_j)`` for every place (``eq:app_lik``)."""
+        return appearance_loglik(q.descriptor, m.places)
+
     def rotation_mode(self, cfg) -> str:
         return self.rotation or cfg["alignment"]["rotation"]
 
@@ -203,7 +215,7 @@ class Ours(Method):
             diag: dict[str, Any] = {}
             q_img, q_K = resize_with_intrinsics(q.image, q.intrinsics, size)
             with context.timer("filter"):
-                app_place = appearance_loglik(q.descriptor, m.places)
+                app_place = self._appearance(m, q)
             if t == 0:
                 # hybrid initialisation (sec:description:particle_initialization)
                 with context.timer("references"):

@@ -1,0 +1,191 @@
+"""The local executor: a grid of runs over worker processes (one per GPU, or ``--workers N`` on CPU).
+
+Stages shared between runs are computed once, before the runs: the descriptor state (e.g. the VLAD
+vocabulary) per (descriptor, dataset), then the descriptors of every sequence, in parallel across sequences.
+Each run executes in a worker process, so a crash or an out-of-memory kill fails that run alone: the pool
+is rebuilt and the run retried up to ``retries`` times; its traceback is kept in ``<out>/.logs/``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from topobench.harness.errors import UserError
+from topobench.harness.runner import RunSpec
+
+__all__ = ["GridReport", "run_grid", "parse_gpus"]
+
+
+@dataclass
+class GridReport:
+    done: list[Any] = field(default_factory=list)
+    failed: list[tuple[RunSpec, str, Path | None]] = field(default_factory=list)
+
+
+def parse_gpus(text: str | None) -> list[str]:
+    """``0,1,2`` or ``auto`` → device ids, checked against the devices torch sees."""
+    if not text:
+        return []
+    try:
+        import torch
+
+        n = torch.cuda.device_count()
+    except ImportError:
+        n = 0
+    if text == "auto":
+        return [str(i) for i in range(n)]
+    ids = [t.strip() for t in text.split(",") if t.strip()]
+    for i in ids:
+        if not i.isdigit() or int(i) >= n:
+            raise UserError(f"--gpus {text}: GPU {i} does not exist (this machine has {n} CUDA device(s))")
+    return ids
+
+
+_STATE: dict[str, Any] = {}
+
+
+def _init(cache_kw: dict[str, Any], gpu_queue) -> None:
+    if gpu_queue is not None:
+        os.environ["CUDA_VISIBLE_DEVICES"] = gpu_queue.get()
+    _STATE["cache_kw"] = cache_kw
+    _STATE["objects"] = {}
+
+
+def _cache():
+    from topobench.harness.cache import Cache
+
+    return Cache(**_STATE["cache_kw"])
+
+
+def _prepare_fit(spec: RunSpec) -> None:
+    from topobench.harness.registry import get_registry
+    from topobench.harness.runner import Resolved, fit_descriptor
+
+    res = Resolved(spec, get_registry())
+    ds = res.entries["dataset"].create(**res.overrides["dataset"])
+    desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
+    fit_descriptor(desc, ds.map_sequences(), _cache())
+
+
+def _prepare_descriptors(spec: RunSpec, seq_name: str) -> None:
+    from topobench.harness.registry import get_registry
+    from topobench.harness.runner import Resolved, compute_descriptors, fit_descriptor
+
+    res = Resolved(spec, get_registry())
+    ds = res.entries["dataset"].create(**res.overrides["dataset"])
+    desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
+    cache = _cache()
+    fit_descriptor(desc, ds.map_sequences(), cache)
+    seq = next(s for s in ds.map_sequences() + ds.query_sequences() if s.name == seq_name)
+    compute_descriptors(desc, seq, cache)
+
+
+def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, log: str, gpu: str | None) -> None:
+    """Entry point of a run's own process: output to its log file, status to ``<log>.json``."""
+    import json
+    import sys
+
+    if gpu is not None:
+        os.environ["CUDA_VISIBLE_DEVICES"] = gpu
+    fh = open(log, "w", buffering=1)  # noqa: SIM115 - lives as long as the process
+    os.dup2(fh.fileno(), 1)
+    os.dup2(fh.fileno(), 2)
+    sys.stdout = sys.stderr = fh
+    from topobench.harness.cache import Cache
+    from topobench.harness.runner import execute_run
+
+    status: dict[str, Any]
+    try:
+        r = execute_run(spec, out_dir=Path(out_dir), cache=Cache(**cache_kw), rerun=rerun)
+        status = {"ok": True, "path": str(r.path)}
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent
+        traceback.print_exc()
+        status = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+    Path(log + ".json").write_text(json.dumps(status))
+
+
+def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
+             gpus: Sequence[str] = (), retries: int = 1, rerun: bool = False,
+             line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None) -> GridReport:
+    """Run the grid, each run in a process of its own (a crash fails that run alone, then it is retried up
+    to ``retries`` times); at most one run per GPU (``gpus``, pinned with ``CUDA_VISIBLE_DEVICES``) or
+    ``workers`` runs at once. Returns the finished results and the failures with their log files."""
+    import json
+    import multiprocessing as mp
+
+    from topobench.harness.results import read_result
+
+    n = len(gpus) if gpus else max(1, workers)
+    ctx = mp.get_context("spawn")
+    report = GridReport()
+    logs = Path(out_dir) / ".logs"
+    logs.mkdir(parents=True, exist_ok=True)
+
+    # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, in parallel
+    groups: dict[tuple, RunSpec] = {}
+    for s in specs:
+        groups.setdefault((s.descriptor, s.dataset, tuple(sorted(s.sets.items()))), s)
+    t0 = time.perf_counter()
+    if groups:
+        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, None)) as ex:
+            list(ex.map(_prepare_fit, groups.values()))
+            jobs = []
+            for s in groups.values():
+                ds = (datasets or {}).get(s.dataset)
+                names = [q.name for q in ds.map_sequences() + ds.query_sequences()] if ds is not None else []
+                jobs += [ex.submit(_prepare_descriptors, s, name) for name in names]
+            for j in jobs:
+                j.result()
+        line(f"  shared stages (descriptor state, descriptors) ready in {time.perf_counter() - t0:.1f} s")
+
+    queue = list(range(len(specs)))
+    attempts = [0] * len(specs)
+    free_gpus = list(gpus)
+    running: dict[int, tuple[Any, str, str | None]] = {}
+    started = time.perf_counter()
+    while queue or running:
+        while queue and len(running) < n:
+            i = queue.pop(0)
+            s = specs[i]
+            gpu = free_gpus.pop(0) if gpus else None
+            name = s.label().replace(" / ", "_").replace(" ", "-").replace(":", "-")
+            log = str(logs / f"{name}.log")
+            Path(log + ".json").unlink(missing_ok=True)
+            proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu), daemon=False)
+            proc.start()
+            running[i] = (proc, log, gpu)
+        time.sleep(0.05)
+        for i in [i for i, (p, _, _) in running.items() if not p.is_alive()]:
+            proc, log, gpu = running.pop(i)
+            proc.join()
+            if gpu is not None:
+                free_gpus.append(gpu)
+            s = specs[i]
+            status_file = Path(log + ".json")
+            status = json.loads(status_file.read_text()) if status_file.exists() else \
+                {"ok": False, "error": f"the run's process died (exit code {proc.exitcode}: crash or out of memory)",
+                 "crash": True}
+            if status.get("ok"):
+                r = read_result(Path(status["path"]))
+                report.done.append(r)
+                k = len(report.done) + len(report.failed)
+                el = time.perf_counter() - started
+                eta = el / k * (len(specs) - k)
+                line(f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
+                     f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s; ETA {eta:.0f} s)")
+                continue
+            attempts[i] += 1
+            if status.get("crash") and attempts[i] <= retries:
+                line(f"  retrying {s.label()}: {status['error']}")
+                queue.append(i)
+                continue
+            report.failed.append((s, status["error"], Path(log)))
+            line(f"  FAILED {s.label()}: {status['error']} (log: {log})")
+    return report
