@@ -210,3 +210,16 @@ def test_planar_projection_yaw_sign_and_alignment():
     for mode in ("positions", "headings", "joint"):
         al = align_query(pl, world[1:], rotation=mode)
         np.testing.assert_allclose(se2.wrap(al.pose - world[0]), 0, atol=1e-6)
+
+
+def test_fast_pose_loglik_equals_the_lie_group_form():
+    rng = np.random.default_rng(0)
+    mu = rng.normal(size=(7, 3)) * [5, 5, 2]
+    A = rng.normal(size=(7, 3, 3)) * 0.3
+    cov = A @ A.transpose(0, 2, 1) + 0.01 * np.eye(3)
+    places = PlaceModels(mu, cov, np.zeros((7, 2), np.float32), np.ones(7), np.ones(7, np.int64))
+    x = rng.normal(size=(50, 3)) * [5, 5, 3]
+    x[:5, 2] = mu[:5, 2] + np.array([np.pi - 1e-9, -np.pi + 1e-9, 1e-9, 0.0, 2.0])
+    xi = se2.log(se2.between(mu[None], x[:, None]))
+    ref = places.log_norm[None] - 0.5 * np.einsum("nmi,mij,nmj->nm", xi, np.linalg.inv(cov), xi)
+    np.testing.assert_allclose(pose_loglik(x, places), ref, rtol=1e-9, atol=1e-9)

@@ -120,8 +120,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         try:
             result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=args.rerun,
                                  progress=progress, objects=objects)
-        except UserError:
-            raise
         except Exception as exc:  # noqa: BLE001 - one run's failure never stops the grid
             if args.debug:
                 traceback.print_exc()

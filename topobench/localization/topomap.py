@@ -103,6 +103,10 @@ class PlaceModels:
     def __post_init__(self) -> None:
         self.cov_inv = np.linalg.inv(self.cov_p)
         self.log_norm = -0.5 * (3 * np.log(2 * np.pi) + np.linalg.slogdet(self.cov_p)[1])
+        # per-place coefficients of the hot path (pose_loglik): heading cos/sin and the 6 inverse entries
+        self._cs = np.stack([np.cos(self.mu_p[:, 2]), np.sin(self.mu_p[:, 2])])
+        ci = self.cov_inv
+        self._q = np.stack([ci[:, 0, 0], ci[:, 1, 1], ci[:, 2, 2], 2 * ci[:, 0, 1], 2 * ci[:, 0, 2], 2 * ci[:, 1, 2]])
 
     @property
     def n_places(self) -> int:
@@ -151,9 +155,28 @@ def appearance_loglik(q: NDArray[np.float32], places: PlaceModels) -> NDArray[np
 
 
 def pose_loglik(x: NDArray[np.float64], places: PlaceModels) -> NDArray[np.float64]:
-    """``log P(x | C_j)`` (N, M): normalised 3-D Gaussian of ``log(μ_j⁻¹ x)`` with ``Σ_j^p`` (DESIGN §6)."""
-    xi = se2.log(se2.between(places.mu_p[None, :, :], np.asarray(x)[:, None, :]))   # (N, M, 3)
-    maha = np.einsum("nmi,mij,nmj->nm", xi, places.cov_inv, xi)
+    """``log P(x | C_j)`` (N, M): normalised 3-D Gaussian of ``ξ = log(μ_j⁻¹ x)`` with ``Σ_j^p`` (DESIGN §6).
+
+    Written out for speed (the filter's hot path): ``t = R_jᵀ (p − p_j)``, ``φ = wrap(θ − θ_j)``,
+    ``u = V(φ)⁻¹ t`` with ``V⁻¹ = (φ/2) cot(φ/2) I − (φ/2) J``, and the quadratic form from the six entries of
+    each place's inverse covariance. Equal to ``se2.log(se2.between(μ_j, x))`` and the full Mahalanobis form.
+    """
+    x = np.asarray(x, np.float64)
+    mu = places.mu_p
+    c, s = places._cs
+    dx = x[:, 0:1] - mu[None, :, 0]
+    dy = x[:, 1:2] - mu[None, :, 1]
+    tx = c * dx + s * dy
+    ty = c * dy - s * dx
+    phi = (x[:, 2:3] - mu[None, :, 2] + np.pi) % (2 * np.pi) - np.pi
+    half = 0.5 * phi
+    small = np.abs(half) < 1e-6
+    a = np.where(small, 1.0 - half * half / 3.0, half / np.tan(np.where(small, 1.0, half)))
+    ux = a * tx + half * ty
+    uy = a * ty - half * tx
+    q = places._q
+    maha = (q[0] * ux * ux + q[1] * uy * uy + q[2] * phi * phi + q[3] * ux * uy + q[4] * ux * phi
+            + q[5] * uy * phi)
     return places.log_norm[None, :] - 0.5 * maha
 
 

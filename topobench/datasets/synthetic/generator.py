@@ -40,7 +40,7 @@ class WorldConfig:
     height: int = 240
     hfov_deg: float = 70.0
     map_traversals: int = 3
-    map_spacing: float = 0.10          # metres between map frames
+    map_spacing: float = 0.20          # metres between map frames at full speed
     query_spacing: float = 0.125       # metres between query frames
     rate_hz: float = 5.0
     route_fraction: float = 1.0        # use the first fraction of the route (smaller worlds for tests)
@@ -53,6 +53,11 @@ class WorldConfig:
     odometry_scale_error: float = 0.03
     odometry_heading_bias: float = 0.01  # rad per metre travelled
     smoothing: float = 0.6             # corner rounding [m]
+    # Map traversals are stop-and-go (a mapping robot pauses: a density mode of the map per stop, which is what
+    # lets HDBSCAN find places); query traversals drive through at constant speed.
+    stop_period: float = 3.0           # metres between stops
+    stop_length: float = 0.4           # metres of slow motion around each stop
+    stop_speed: float = 0.04           # speed factor there
 
     @property
     def layout(self) -> dict:
@@ -73,9 +78,10 @@ def _source_hash() -> str:
 
 PRESETS: dict[str, WorldConfig] = {
     "indoor": WorldConfig(),
-    "outdoor": WorldConfig(kind="outdoor", map_spacing=1.0, query_spacing=1.25, rate_hz=8.0,
+    "outdoor": WorldConfig(kind="outdoor", map_spacing=2.0, query_spacing=1.25, rate_hz=8.0,
                            map_offsets=(-1.0, 0.0, 1.0), query_offsets=(0.6, -0.8, 0.3), wiggle=0.6,
-                           odometry_noise=(0.04, 0.02, 0.004), odometry_heading_bias=0.002, smoothing=4.0),
+                           odometry_noise=(0.04, 0.02, 0.004), odometry_heading_bias=0.002, smoothing=4.0,
+                           stop_period=30.0, stop_length=4.0),
 }
 
 
@@ -105,7 +111,7 @@ def _smooth_path(path: NDArray[np.float64], step: float, sigma: float, fraction:
 
 
 def _traversal(cfg: WorldConfig, name: str, condition: str, offset: float, spacing: float,
-               rng: np.random.Generator) -> Traversal:
+               rng: np.random.Generator, stops: bool) -> Traversal:
     base = np.asarray(cfg.layout["path"], dtype=np.float64)
     fine_step = spacing / 4
     pts = _smooth_path(base, fine_step, cfg.smoothing, cfg.route_fraction)
@@ -118,10 +124,14 @@ def _traversal(cfg: WorldConfig, name: str, condition: str, offset: float, spaci
     p = pts + normal * lateral[:, None]
     # arc length of the offset path, frames at (slightly varying) spacing
     d = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    # stop-and-go speed profile (×stop_speed over stop_length around every stop): the frame density has a mode at each stop,
+    # as a real robot's map has where it pauses, turns or slows down
     targets, cur = [], 0.0
     while cur <= d[-1]:
         targets.append(cur)
-        cur += spacing * (1.0 + 0.2 * np.sin(cur / (3.0 * spacing * 10)) + rng.uniform(-0.05, 0.05))
+        to_stop = abs((cur + cfg.stop_period / 2) % cfg.stop_period - cfg.stop_period / 2)
+        speed = cfg.stop_speed if stops and to_stop < cfg.stop_length / 2 else 1.0
+        cur += spacing * speed * (1.0 + rng.uniform(-0.05, 0.05))
     targets = np.array(targets)
     xy = np.stack([np.interp(targets, d, p[:, j]) for j in range(2)], axis=1)
     heading_path = np.unwrap(np.arctan2(np.gradient(p[:, 1]), np.gradient(p[:, 0])))
@@ -148,10 +158,11 @@ def _traversal(cfg: WorldConfig, name: str, condition: str, offset: float, spaci
 def make_traversals(cfg: WorldConfig) -> list[Traversal]:
     """The map traversals (base condition) and one query traversal per changed condition."""
     rng = np.random.default_rng([cfg.seed, 1234])
-    out = [_traversal(cfg, f"map{i + 1}", "base", cfg.map_offsets[i % len(cfg.map_offsets)], cfg.map_spacing, rng)
-           for i in range(cfg.map_traversals)]
+    out = [_traversal(cfg, f"map{i + 1}", "base", cfg.map_offsets[i % len(cfg.map_offsets)], cfg.map_spacing, rng,
+                      True) for i in range(cfg.map_traversals)]
     for j, cond in enumerate(cfg.conditions):
-        out.append(_traversal(cfg, cond, cond, cfg.query_offsets[j % len(cfg.query_offsets)], cfg.query_spacing, rng))
+        out.append(_traversal(cfg, cond, cond, cfg.query_offsets[j % len(cfg.query_offsets)], cfg.query_spacing, rng,
+                              False))
     return out
 
 

@@ -214,6 +214,8 @@ class Allom(Method):
         ac = context.config["allom"]
         poses = np.array([f.pose for s in map_sequences for f in s.frames])
         desc = np.asarray(map_descriptors, np.float32)
+        if len(poses) < 2:
+            raise ValueError(f"allom needs at least 2 map frames to build places; the map has {len(poses)}")
         rng = context.rng
         k = int(ac["n_places"]) or choose_n_places(poses, ac["places_min"], ac["places_max"], rng)
         k = max(1, min(k, len(poses)))

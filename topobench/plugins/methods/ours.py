@@ -89,8 +89,8 @@ class TopoMap(DeployableMap):
         if self.rep_K is not None:
             reps["rep_K"] = self.rep_K
         save_npz(directory / "representatives.npz", reps)
-        write_json(directory / "meta.json", {**self.meta, "density": self.places.density,
-                                             "n_places": self.places.n_places, "n_representatives": len(self.rep_place)})
+        write_json(directory / "meta.json", {**self.meta, "density": self.places.density, "n_places":
+                                             self.places.n_places, "n_representatives": len(self.rep_place)})
         for r in range(len(self.rep_place)):
             data = self._jpeg[r] if self._jpeg is not None else (self._dir / f"{r:05d}.jpg").read_bytes()
             (directory / "images" / f"{r:05d}.jpg").write_bytes(data)
