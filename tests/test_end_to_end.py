@@ -11,7 +11,7 @@ from topobench.harness.cache import Cache
 from topobench.harness.registry import build_registry
 from topobench.harness.results import iter_results
 from topobench.harness.runner import RunSpec, execute_run
-from topobench.harness.specs import Dataset, FF3DFailure, FF3DModel, Frame, Sequence
+from topobench.harness.specs import Dataset, FF3DFailure, FF3DModel, Sequence
 
 TINY = ["--set", "dataset.route_fraction=0.12"]
 

@@ -70,9 +70,23 @@ class WorldConfig:
         return key_of("synthetic-world", GENERATOR_VERSION, asdict(self), self.layout, _source_hash())[:16]
 
 
+def _code_of(path: Path) -> str:
+    """The module's code without comments, formatting or docstrings (its AST), so that only a change to
+    what the code does makes a new world."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) and \
+                isinstance(getattr(body[0], "value", None), ast.Constant) and isinstance(body[0].value.value, str):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
 def _source_hash() -> str:
     here = Path(__file__).resolve().parent
-    return key_of([hashlib.sha256((here / f).read_bytes()).hexdigest()
+    return key_of([hashlib.sha256(_code_of(here / f).encode()).hexdigest()
                    for f in ("world.py", "renderer.py", "generator.py")])
 
 
@@ -124,8 +138,8 @@ def _traversal(cfg: WorldConfig, name: str, condition: str, offset: float, spaci
     p = pts + normal * lateral[:, None]
     # arc length of the offset path, frames at (slightly varying) spacing
     d = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-    # stop-and-go speed profile (×stop_speed over stop_length around every stop): the frame density has a mode at each stop,
-    # as a real robot's map has where it pauses, turns or slows down
+    # stop-and-go speed profile (×stop_speed over stop_length around every stop): the frame density has a
+    # mode at each stop, as a real robot's map has where it pauses, turns or slows down
     targets, cur = [], 0.0
     while cur <= d[-1]:
         targets.append(cur)
