@@ -112,3 +112,33 @@ def test_generation_is_deterministic(tmp_path):
 
 def test_default_world_fingerprint_is_pinned():
     assert {k: v.fingerprint for k, v in PRESETS.items()} == PINNED
+
+
+def test_aliasing_really_fools_retrieval():
+    """With an offline descriptor, top-1 retrieval of some query frames inside one aliased stretch returns a
+    map frame of the other stretch (≥ 5 m away), while frames elsewhere retrieve their own place. Map and
+    queries look half-left along the corridor (yaw 0.5 rad); the queries are at night, 0.2 m to the side."""
+    from topobench.plugins.descriptors.densevlad import DenseVLAD
+
+    world = build_world(INDOOR, 0)
+    al = world.aliasing[0]
+    y, yaw = al["a"][1], 0.5
+    map_x = np.arange(0.5, 21.0, 0.5)
+    map_imgs = [render(world, np.array([x, y, yaw])) for x in map_x]
+    d = DenseVLAD()
+    d.fit(map_imgs, rng=np.random.default_rng(0))
+    md = d.describe(map_imgs)
+
+    def top1(xs):
+        imgs = [render(world, np.array([x, y + 0.2, yaw + 0.05]), "night", rng=np.random.default_rng(1))
+                for x in xs]
+        return map_x[np.argmax(d.describe(imgs) @ md.T, axis=1)]
+
+    half = al["extent_m"] / 2
+    q_x = np.linspace(al["a"][0] - half + 0.3, al["a"][0] + half - 0.3, 8)
+    top = top1(q_x)
+    shift = al["b"][0] - al["a"][0]
+    assert shift >= 5.0
+    assert np.any(np.abs(top - (q_x + shift)) < 1.0), top   # fooled: retrieved the aliased twin
+    c_x = np.linspace(8.0, 12.0, 6)                          # control, outside the aliased stretches
+    assert np.mean(np.abs(top1(c_x) - c_x) < 1.0) >= 0.8

@@ -161,8 +161,10 @@ class Resolved:
 
 def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
                 rerun: bool = False, progress: Progress | None = None,
-                objects: dict[str, Any] | None = None) -> RunResult:
-    """Execute one run (or return the stored result of the identical configuration) and store it."""
+                objects: dict[str, Any] | None = None, map_only: bool = False) -> RunResult | None:
+    """Execute one run (or return the stored result of the identical configuration) and store it.
+
+    ``map_only``: stop once the run's deployable map is in the cache (a scheduler's shared stage)."""
     registry = registry or get_registry()
     res = Resolved(spec, registry)
     method_entry = res.entries["method"]
@@ -225,6 +227,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         built = method.build_map(map_seqs, map_desc, map_context)
         map_dir = cache.put_dir("maps", map_key, built.save)
     map_build_s = time.perf_counter() - t0
+    if map_only:
+        return None
     size = method.map_type.size_bytes(map_dir)
     deployable = method.map_type.load(map_dir)
 

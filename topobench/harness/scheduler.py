@@ -51,7 +51,8 @@ def parse_gpus(text: str | None) -> list[str]:
 _STATE: dict[str, Any] = {}
 
 
-def _init(cache_kw: dict[str, Any], gpu_queue) -> None:
+def _init(cache_kw: dict[str, Any], gpu_queue, threads: int = 1) -> None:
+    _limit_threads(threads)
     if gpu_queue is not None:
         os.environ["CUDA_VISIBLE_DEVICES"] = gpu_queue.get()
     _STATE["cache_kw"] = cache_kw
@@ -87,11 +88,32 @@ def _prepare_descriptors(spec: RunSpec, seq_name: str) -> None:
     compute_descriptors(desc, seq, cache)
 
 
-def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, log: str, gpu: str | None) -> None:
+def _prepare_map(spec: RunSpec, out_dir: str) -> None:
+    from topobench.harness.runner import execute_run
+
+    execute_run(spec, out_dir=Path(out_dir), cache=_cache(), map_only=True)
+
+
+def _limit_threads(threads: int) -> None:
+    """Give each of the parallel workers its share of the cores (oversubscribed BLAS / OpenCV thread pools
+    spin against each other and made parallel runs several times slower)."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(threads)
+    import cv2
+
+    cv2.setNumThreads(threads)
+
+
+def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, log: str, gpu: str | None,
+           threads: int = 1) -> None:
     """Entry point of a run's own process: output to its log file, status to ``<log>.json``."""
     import json
     import sys
 
+    _limit_threads(threads)
     if gpu is not None:
         os.environ["CUDA_VISIBLE_DEVICES"] = gpu
     fh = open(log, "w", buffering=1)  # noqa: SIM115 - lives as long as the process
@@ -123,6 +145,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     from topobench.harness.results import read_result
 
     n = len(gpus) if gpus else max(1, workers)
+    threads = max(1, (os.cpu_count() or 1) // n)
     ctx = mp.get_context("spawn")
     report = GridReport()
     logs = Path(out_dir) / ".logs"
@@ -134,7 +157,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
         groups.setdefault((s.descriptor, s.dataset, tuple(sorted(s.sets.items()))), s)
     t0 = time.perf_counter()
     if groups:
-        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, None)) as ex:
+        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, None, threads)) as ex:
             list(ex.map(_prepare_fit, groups.values()))
             jobs = []
             for s in groups.values():
@@ -143,7 +166,16 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
                 jobs += [ex.submit(_prepare_descriptors, s, name) for name in names]
             for j in jobs:
                 j.result()
-        line(f"  shared stages (descriptor state, descriptors) ready in {time.perf_counter() - t0:.1f} s")
+            # deployable maps, once per (method, descriptor, FF3D, dataset, config), in parallel
+            maps: dict[tuple, RunSpec] = {}
+            for s in specs:
+                maps.setdefault((s.method, s.descriptor, s.ff3d, s.dataset, tuple(sorted(s.sets.items()))), s)
+            for j in [ex.submit(_prepare_map, s, str(out_dir)) for s in maps.values()]:
+                try:
+                    j.result()
+                except Exception as exc:  # noqa: BLE001 - the run itself will fail with its own log
+                    line(f"  map stage failed ({type(exc).__name__}: {exc}); its runs will report it")
+        line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")
 
     queue = list(range(len(specs)))
     attempts = [0] * len(specs)
@@ -158,7 +190,8 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
             name = s.label().replace(" / ", "_").replace(" ", "-").replace(":", "-")
             log = str(logs / f"{name}.log")
             Path(log + ".json").unlink(missing_ok=True)
-            proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu), daemon=False)
+            proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu, threads),
+                               daemon=False)
             proc.start()
             running[i] = (proc, log, gpu)
         time.sleep(0.05)

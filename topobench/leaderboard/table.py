@@ -56,7 +56,19 @@ def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[s
         row["incomplete"] = len(set(n_seeds.values())) > 1
         rows.append(row)
     out = pd.DataFrame(rows).sort_values(["dataset", *by]).reset_index(drop=True)
+    if "method" in out:
+        out["keeps_images"] = [_keeps_images(m) for m in out["method"]]
     return out
+
+
+def _keeps_images(method: str) -> bool:
+    """Whether a method's deployable map keeps reference images (from its plugin; unknown → True)."""
+    from topobench.harness.registry import get_registry
+
+    try:
+        return bool(getattr(get_registry().get("method", method).load(), "keeps_images", True))
+    except Exception:  # noqa: BLE001 - a leaderboard of foreign results must still render
+        return True
 
 
 def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("method",)) -> str:
@@ -66,6 +78,12 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
     if fmt == "csv":
         return table.to_csv(index=False)
     shown = table.astype(object)
+    underline = set()
+    if "keeps_images" in table:
+        for _, idx in table.groupby("dataset").groups.items():
+            keep = [i for i in idx if table.loc[i, "keeps_images"]]
+            if len(keep) > 1:
+                underline.add(min(keep, key=lambda i: table.loc[i, "map_size_mib"]))
     for col in COLUMNS:
         for _, idx in table.groupby("dataset").groups.items():
             vals = table.loc[idx, col]
@@ -73,6 +91,9 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
             for i in idx:
                 v = table.loc[i, col]
                 txt = f"{v:.3f}" if col != "map_size_mib" else f"{v:.1f}"
+                if col == "map_size_mib" and i in underline:
+                    txt = {"markdown": f"<u>{txt}</u>", "latex": f"\\underline{{{txt}}}",
+                           "html": f"<u>{txt}</u>"}.get(fmt, txt)
                 if len(idx) > 1 and np.isclose(v, best):
                     txt = {"markdown": f"**{txt}**", "latex": f"\\textbf{{{txt}}}",
                            "html": f"<b>{txt}</b>"}.get(fmt, txt)
@@ -81,7 +102,7 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
     from tabulate import tabulate
 
     tablefmt = {"markdown": "github", "latex": "latex_raw", "html": "unsafe_html", "plain": "simple"}[fmt]
-    text = tabulate(shown.drop(columns=["incomplete"]), headers="keys", tablefmt=tablefmt, showindex=False,
+    text = tabulate(shown.drop(columns=[c for c in ("incomplete", "keeps_images") if c in shown]), headers="keys", tablefmt=tablefmt, showindex=False,
                     disable_numparse=True)
     if table["incomplete"].any():
         text += "\n\nwarning: some cells mix query sequences with different numbers of seeds"

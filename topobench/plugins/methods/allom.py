@@ -95,6 +95,7 @@ def em_places(poses: np.ndarray, desc: np.ndarray, k: int, rng: np.random.Genera
         cov[j] = (np.cov(xi.T) if m.sum() > 1 else np.eye(3) * 1e-2) + REG * np.eye(3)
         s2[j] = ((desc[m] - mu_d[j]) ** 2).sum(1).mean() + REG
     pri = np.full(k, 1.0 / k)
+    n2 = (desc.astype(np.float64) ** 2).sum(1)
     trace: list[float] = []
     for _ in range(max_iter):
         places = PlaceModels(mu_p, cov, mu_d.astype(np.float32), s2, np.zeros(k, np.int64))
@@ -106,12 +107,12 @@ def em_places(poses: np.ndarray, desc: np.ndarray, k: int, rng: np.random.Genera
         gamma = np.exp(ll - tot[:, None])
         nk = gamma.sum(0)
         alive = nk > 1e-8
-        for j in np.flatnonzero(alive):
-            w = gamma[:, j] / nk[j]
-            mu_p[j] = se2.weighted_mean(poses, w, init=mu_p[j])
-            cov[j] = se2.tangent_covariance(poses, w, mu_p[j]) + REG * np.eye(3)
-            mu_d[j] = w @ desc
-            s2[j] = w @ ((desc - mu_d[j]) ** 2).sum(1) + REG
+        W = gamma[:, alive] / nk[alive]                      # responsibilities normalised per cluster
+        mu_d[alive] = W.T @ desc                              # Σ_i w_i d_i
+        s2[alive] = W.T @ n2 - (mu_d[alive] ** 2).sum(1) + REG  # Σ_i w_i ‖d_i − μ‖² (= E‖d‖² − ‖μ‖²)
+        for j, col in zip(np.flatnonzero(alive), W.T, strict=True):
+            mu_p[j] = se2.weighted_mean(poses, col, init=mu_p[j])
+            cov[j] = se2.tangent_covariance(poses, col, mu_p[j]) + REG * np.eye(3)
         pri = np.maximum(nk / len(poses), 1e-300)
     keep = (np.trace(cov, axis1=1, axis2=2) > 1e-5) & (pri > 1e-6)
     places = PlaceModels(mu_p[keep], cov[keep], mu_d[keep].astype(np.float32), s2[keep], np.zeros(keep.sum(), np.int64))
@@ -133,6 +134,7 @@ class LocalModel:
         infl = np.eye(k) + 0.5 * np.ones((k, k))                                  # ×1.5 diagonal, ×0.5 off
         self.cov_z_given_x = 0.5 * ((c * infl) + (c * infl).T) + 1e-10 * np.eye(k) + REG * np.eye(k)
         self.L = np.linalg.cholesky(self.cov_z_given_x)
+        self.L_inv = np.linalg.inv(self.L)
         self.log_norm_z = -0.5 * (k * np.log(2 * np.pi)) - np.log(np.diag(self.L)).sum()
         szz_r = szz + REG * np.eye(k)
         self.G = spz @ np.linalg.inv(szz_r)                                       # x | z: ξ = G (z − μ_z)
@@ -176,6 +178,15 @@ class AllomMap(DeployableMap):
         self.places, self.priors, self.local, self.meta = places, priors, local, meta
         self.metric = PlaceModels(np.array([m.mu for m in local]), np.array([m.cov_pp for m in local]),
                                   places.mu_d, places.sigma2_d, places.counts)
+        # every place's PCA projection stacked: one matrix-vector product projects a query into all of them
+        self._comp = np.concatenate([m.pca_comp for m in local]).astype(np.float32)
+        self._shift = np.concatenate([m.pca_comp @ m.pca_mean for m in local])
+        self._split = np.cumsum([len(m.mu_z) for m in local])[:-1]
+
+    def project_all(self, d: np.ndarray) -> list[np.ndarray]:
+        """The query in each place's PCA space."""
+        z = (self._comp @ np.asarray(d, np.float32)).astype(np.float64) - self._shift
+        return np.split(z, self._split)
 
     def save(self, directory: Path) -> None:
         arrays: dict[str, Any] = {**self.places.arrays(), "priors": self.priors}
@@ -249,7 +260,7 @@ class Allom(Method):
         for t, q in enumerate(query_stream):
             diag: dict[str, Any] = {}
             with context.timer("filter"):
-                z = [lm.project(q.descriptor) for lm in m.local]          # the query in each place's PCA space
+                z = m.project_all(q.descriptor)                           # the query in each place's PCA space
                 if t == 0:
                     s = _univariate_vpr(q.descriptor, m.places)
                     feas = np.flatnonzero(s >= np.log(0.8) + s.max())
@@ -278,7 +289,7 @@ class Allom(Method):
                     sel = r == j
                     lm = m.local[j]
                     res = (z[j] - lm.mu_z)[None, :] - xi[sel] @ lm.A.T
-                    y = np.linalg.solve(lm.L, res.T)
+                    y = lm.L_inv @ res.T
                     ell[sel] = lm.log_norm_z - 0.5 * (y * y).sum(0)
                 if t > 0:
                     if ac["weighting"] == "fidelity":
