@@ -102,7 +102,8 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
     from tabulate import tabulate
 
     tablefmt = {"markdown": "github", "latex": "latex_raw", "html": "unsafe_html", "plain": "simple"}[fmt]
-    text = tabulate(shown.drop(columns=[c for c in ("incomplete", "keeps_images") if c in shown]), headers="keys", tablefmt=tablefmt, showindex=False,
+    hidden = [c for c in ("incomplete", "keeps_images") if c in shown]
+    text = tabulate(shown.drop(columns=hidden), headers="keys", tablefmt=tablefmt, showindex=False,
                     disable_numparse=True)
     if table["incomplete"].any():
         text += "\n\nwarning: some cells mix query sequences with different numbers of seeds"
