@@ -16,7 +16,7 @@ from topobench.harness.errors import UserError
 __all__ = ["main"]
 
 DEFAULT_METHODS = "ours,allom,vpr-ff3d"
-DEFAULT_DESCRIPTOR = "densevlad"
+DEFAULT_DESCRIPTOR = "effnet-gem"
 DEFAULT_FF3D = "opencv-sfm"
 DEFAULT_DATASET = "synthetic-indoor"
 
