@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from topobench.datasets.synthetic.renderer import Camera, render
 from topobench.datasets.synthetic.world import GENERATOR_VERSION, INDOOR, OUTDOOR, build_world
 from topobench.geometry import se2
-from topobench.harness.cache import default_cache_dir, hash_file, key_of
+from topobench.harness.cache import default_cache_dir, key_of
 
 __all__ = ["WorldConfig", "Traversal", "make_traversals", "generate", "PRESETS"]
 
@@ -190,7 +190,8 @@ def _init_worker(cfg_json: str) -> None:
     _WORKER["cam"] = Camera(cfg.width, cfg.height, cfg.hfov_deg)
 
 
-def _render_chunk(job: tuple[str, str, int, list[tuple[int, list[float]]], str]) -> list[str]:
+def _render_chunk(job: tuple[str, str, int, list[tuple[int, list[float]]], str]) -> list[tuple[str, str]]:
+    """Render, encode and write a chunk of frames; returns (relative file, sha256 of its bytes)."""
     root, seq, seq_id, frames, condition = job
     cfg, world, cam = _WORKER["cfg"], _WORKER["world"], _WORKER["cam"]
     files = []
@@ -198,8 +199,11 @@ def _render_chunk(job: tuple[str, str, int, list[tuple[int, list[float]]], str])
         rng = np.random.default_rng([cfg.seed, seq_id, idx, 99])
         img = render(world, np.asarray(pose), condition, cam, rng)
         rel = f"{seq}/{idx:06d}.png"
-        cv2.imwrite(os.path.join(root, rel), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 3])
-        files.append(rel)
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+        data = buf.tobytes()
+        with open(os.path.join(root, rel), "wb") as fh:
+            fh.write(data)
+        files.append((rel, hashlib.sha256(data).hexdigest()))
     return files
 
 
@@ -227,16 +231,20 @@ def generate(cfg: WorldConfig, root: Path | None = None, *, workers: int | None 
                 jobs.append((str(tmp), t.name, sid, frames[k:k + 40], t.condition))
         n_workers = workers or min(os.cpu_count() or 1, 4)
         total, done = sum(len(j[3]) for j in jobs), 0
+        hashes: dict[str, str] = {}
         if n_workers > 1:
             with ProcessPoolExecutor(n_workers, initializer=_init_worker, initargs=(_cfg_json(cfg),)) as ex:
                 for files in ex.map(_render_chunk, jobs):
+                    hashes.update(files)
                     done += len(files)
                     if progress:
                         progress(f"rendering synthetic-{cfg.kind}", done, total)
         else:
             _init_worker(_cfg_json(cfg))
             for job in jobs:
-                done += len(_render_chunk(job))
+                files = _render_chunk(job)
+                hashes.update(files)
+                done += len(files)
                 if progress:
                     progress(f"rendering synthetic-{cfg.kind}", done, total)
         world = build_world(cfg.layout, cfg.seed)
@@ -251,8 +259,7 @@ def generate(cfg: WorldConfig, root: Path | None = None, *, workers: int | None 
                                        "odometry_true": t.odometry_true[i].tolist()}
                                       for i in range(len(t.poses))]} for t in trav],
         }
-        manifest["content_sha256"] = key_of([hash_file(tmp / f["file"]) for s in manifest["sequences"]
-                                              for f in s["frames"]])
+        manifest["content_sha256"] = key_of([hashes[f["file"]] for s in manifest["sequences"] for f in s["frames"]])
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
         try:
             os.replace(tmp, final)

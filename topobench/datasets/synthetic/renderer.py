@@ -90,7 +90,7 @@ def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam
     dirs = np.stack([c - s * lat, s + c * lat], axis=1)    # world direction with unit forward depth
     origin = np.asarray(pose[:2], dtype=np.float64)
     t, seg_idx, along = intersect(world, origin, dirs)
-    _, _, heights, u0s = world.segment_arrays()
+    seg_p0, seg_p1, heights, u0s = world.segment_arrays()
     cam_h = world.cam_height
 
     v = np.arange(H, dtype=np.float64)[:, None]            # (H, 1)
@@ -108,6 +108,7 @@ def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam
     is_sky = ~is_wall & ~is_floor & ~is_ceil
 
     out = np.zeros((H, W, 3), np.float32)
+    lit = condition in ("night", "sunny")  # only these need the world coordinates of every pixel
     X = np.zeros((H, W))
     Y = np.zeros((H, W))
     Z = np.zeros((H, W))
@@ -123,8 +124,7 @@ def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam
         px = u0s[seg] + along[uu] * d
         py = (heights[seg] - hgt[vv, uu]) * d
         # footprint in texels: depth/fx metres per pixel, stretched by the incidence angle
-        p0, p1, _, _ = world.segment_arrays()
-        e = (p1 - p0)[seg]
+        e = (seg_p1 - seg_p0)[seg]
         e /= np.linalg.norm(e, axis=1, keepdims=True)
         dd = dirs[uu] / np.linalg.norm(dirs[uu], axis=1, keepdims=True)
         cos_inc = np.abs(dd[:, 0] * e[:, 1] - dd[:, 1] * e[:, 0])
@@ -137,9 +137,10 @@ def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam
             scale = 2.0 ** lvl
             col[m] = _bilinear(pyr[lvl], px[m] / scale, py[m] / scale)
         out[vv, uu] = col
-        X[vv, uu] = origin[0] + depth * dirs[uu, 0]
-        Y[vv, uu] = origin[1] + depth * dirs[uu, 1]
-        Z[vv, uu] = hgt[vv, uu]
+        if lit:
+            X[vv, uu] = origin[0] + depth * dirs[uu, 0]
+            Y[vv, uu] = origin[1] + depth * dirs[uu, 1]
+            Z[vv, uu] = hgt[vv, uu]
 
     # ---- floor (tiles with grout lines, per-tile colour jitter, faded with distance)
     vv, uu = np.nonzero(is_floor)
@@ -161,16 +162,18 @@ def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam
         col = base * fade + mean * (1 - fade)
         col = np.where(grout[:, None], col * (1 - 0.45 * fade), col)
         out[vv, uu] = col
-        X[vv, uu], Y[vv, uu] = fxw, fyw
+        if lit:
+            X[vv, uu], Y[vv, uu] = fxw, fyw
 
     # ---- ceiling / sky
     vv, uu = np.nonzero(is_ceil)
     if vv.size:
         out[vv, uu] = np.array([215, 215, 210], np.float32) * (0.85 + 0.15 * (vv / cy))[:, None]
-        tc = np.broadcast_to(t_ceil, (H, W))[vv, uu]
-        X[vv, uu] = origin[0] + tc * dirs[uu, 0]
-        Y[vv, uu] = origin[1] + tc * dirs[uu, 1]
-        Z[vv, uu] = heights[seg_idx[uu]]
+        if lit:
+            tc = np.broadcast_to(t_ceil, (H, W))[vv, uu]
+            X[vv, uu] = origin[0] + tc * dirs[uu, 0]
+            Y[vv, uu] = origin[1] + tc * dirs[uu, 1]
+            Z[vv, uu] = heights[seg_idx[uu]]
     vv, uu = np.nonzero(is_sky)
     if vv.size:
         g = (vv / max(cy, 1))[:, None]
