@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from topobench.geometry import DegenerateAlignment, Sim2, se2, sim2
 
-__all__ = ["planar_poses", "align_query", "Alignment", "ROTATION_MODES"]
+__all__ = ["planar_poses", "align_query", "observe", "Alignment", "ROTATION_MODES"]
 
 ROTATION_MODES = ("positions", "headings", "joint")
 
@@ -87,3 +87,17 @@ def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rot
     full = np.zeros(len(ok), bool)
     full[np.nonzero(ok)[0][inl]] = True
     return Alignment(t.apply_pose(est[0]), t, full, float(np.sqrt((res**2).sum(1).mean())))
+
+
+def observe(ff3d, images: list[NDArray[np.uint8]], intrinsics: NDArray[np.float64] | None,
+            ref_map_poses: NDArray[np.float64], *, rotation: str, inlier_sigmas: float, timer) -> Alignment:
+    """The metric observation of one step: the FF3D call on query + references (``eq:metric_model_call``),
+    planar projection and robust Sim(2) alignment to the references' map poses. Raises ``FF3DFailure`` or
+    :class:`DegenerateAlignment` when there is none. ``timer`` times the stages ``ff3d`` and ``alignment``."""
+    from topobench.harness.specs import FF3DOutput
+
+    with timer("ff3d"):
+        out = ff3d.infer(images, intrinsics)
+    poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)
+    with timer("alignment"):
+        return align_query(planar_poses(poses), ref_map_poses, rotation=rotation, inlier_sigmas=inlier_sigmas)

@@ -16,14 +16,13 @@ from topobench.harness.specs import (
     DeployableMap,
     Estimate,
     FF3DFailure,
-    FF3DOutput,
     Method,
     MethodContext,
     QueryFrame,
 )
 from topobench.localization import filter as pf
 from topobench.localization.images import decode_image, encode_jpeg, resize_with_intrinsics
-from topobench.localization.metric import align_query, planar_poses
+from topobench.localization.metric import observe
 from topobench.localization.topomap import (
     PlaceModels,
     appearance_loglik,
@@ -175,12 +174,8 @@ class Ours(Method):
         if q_K is not None and m.rep_K is not None:
             K = np.concatenate([q_K[None], m.rep_K[refs]])
         try:
-            with context.timer("ff3d"):
-                out = context.ff3d.infer([q_img, *ref_imgs], K)
-            poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)
-            with context.timer("alignment"):
-                al = align_query(planar_poses(poses), m.rep_pose[refs], rotation=self.rotation_mode(cfg),
-                                 inlier_sigmas=cfg["alignment"]["inlier_sigmas"])
+            al = observe(context.ff3d, [q_img, *ref_imgs], K, m.rep_pose[refs], rotation=self.rotation_mode(cfg),
+                         inlier_sigmas=cfg["alignment"]["inlier_sigmas"], timer=context.timer)
         except (FF3DFailure, DegenerateAlignment) as exc:
             diag["metric_status"] = f"{type(exc).__name__}: {exc}"
             return None, refs

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from topobench.geometry import DegenerateAlignment
-from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, FF3DOutput, Method, MethodContext, QueryFrame
+from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, Method, MethodContext, QueryFrame
 from topobench.localization.images import decode_image
-from topobench.localization.metric import align_query, planar_poses
+from topobench.localization.metric import observe
 from topobench.localization.topomap import load_npz, save_npz
 
 __all__ = ["VprFF3D", "ImageMap", "retrieve"]
@@ -103,12 +103,8 @@ class VprFF3D(Method):
                 K = np.concatenate([np.asarray(q.intrinsics)[None], m.K[refs]])
             pose = None
             try:
-                with context.timer("ff3d"):
-                    out = context.ff3d.infer(imgs, K)
-                poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)
-                with context.timer("alignment"):
-                    al = align_query(planar_poses(poses), m.poses[refs], rotation=cfg["alignment"]["rotation"],
-                                     inlier_sigmas=cfg["alignment"]["inlier_sigmas"])
+                al = observe(context.ff3d, imgs, K, m.poses[refs], rotation=cfg["alignment"]["rotation"],
+                             inlier_sigmas=cfg["alignment"]["inlier_sigmas"], timer=context.timer)
                 pose = al.pose
                 diag.update(metric_status="ok", alignment_inliers=int(al.inliers.sum()),
                             alignment_residual=al.residual)
