@@ -101,7 +101,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
                   overwrite=args.overwrite)
     gpus = parse_gpus(args.gpus)
-    workers = len(gpus) if gpus else max(1, args.workers)
+    if args.workers == "auto":
+        workers = min(os.cpu_count() or 1, 4)
+    else:
+        try:
+            workers = max(1, int(args.workers))
+        except ValueError:
+            raise UserError(f"--workers {args.workers!r}: expected a number or 'auto'") from None
+    workers = len(gpus) if gpus else workers
     progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root}; "
                   f"{'GPUs ' + ','.join(gpus) if gpus else str(workers) + ' worker(s)'})")
     t0 = time.perf_counter()
@@ -232,7 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-cache", action="store_true", help="compute everything, store nothing in the cache")
     r.add_argument("--overwrite", action="store_true", help="recompute and replace cache entries")
     r.add_argument("--rerun", action="store_true", help="rerun runs whose result already exists")
-    r.add_argument("--workers", type=int, default=1, help="runs in parallel on a CPU-only machine (default 1)")
+    r.add_argument("--workers", default="auto", help="runs in parallel, each in its own process (default auto: "
+                   "one per CPU core, at most 4; 1 runs everything in this process)")
     r.add_argument("--gpus", help="comma list of GPU ids or 'auto': one worker per GPU, pinned with "
                    "CUDA_VISIBLE_DEVICES")
     r.add_argument("--retries", type=int, default=1, help="retries of a run whose process crashed (default 1)")

@@ -133,6 +133,10 @@ def sample_around(centers: NDArray[np.float64], counts: NDArray[np.int64], sigma
     return se2.compose(rep, se2.exp(rng.standard_normal(rep.shape) * np.asarray(sigma)))
 
 
+_OFF = np.array([(dx, dy, dt) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dt in (-1, 0, 1)
+                 if (dx, dy, dt) > (0, 0, 0)], dtype=np.int64)
+
+
 def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.int64], *,
                   cell: float, cell_yaw: float = np.radians(30.0)
                   ) -> tuple[NDArray[np.float64], int, NDArray[np.bool_]]:
@@ -142,8 +146,6 @@ def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.
     cells of a coarse (x, y, θ) grid (26-neighbourhood, θ wraps; O(N log N), no pairwise pass); the weighted
     SE(2) mean of that group. Returns ``(pose, place, member mask)``.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     place = int(np.argmax(np.bincount(c, weights=w)))
     idx = np.flatnonzero(c == place)
@@ -158,27 +160,29 @@ def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.
         span = 1 << 20
         code = ((cx - cx.min()) * span + (cy - cy.min())) * nth + ct
         uniq, inv = np.unique(code, return_inverse=True)
-        ux, rem = np.divmod(uniq // nth, span)
-        uy, ut = rem, uniq % nth
-        rows, cols = [], []
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dt in (-1, 0, 1):
-                    if (dx, dy, dt) <= (0, 0, 0):
-                        continue
-                    nb = ((ux + dx) * span + (uy + dy)) * nth + (ut + dt) % nth
-                    pos = np.searchsorted(uniq, nb)
-                    hit = (pos < len(uniq)) & (uniq[np.minimum(pos, len(uniq) - 1)] == nb)
-                    rows.append(np.flatnonzero(hit))
-                    cols.append(pos[hit])
-        r = np.concatenate(rows)
-        cc = np.concatenate(cols)
-        g = coo_matrix((np.ones(len(r)), (r, cc)), shape=(len(uniq), len(uniq)))
-        _, comp = connected_components(g, directed=False)
-        mass = np.bincount(comp[inv], weights=w[idx])
-        members = idx[comp[inv] == int(np.argmax(mass))]
+        ux, uy = np.divmod(uniq // nth, span)
+        ut = uniq % nth
+        # the 13 "positive" neighbour offsets of the 26-neighbourhood, all cells at once
+        nbx, nby, nbt = (ux[None] + _OFF[:, :1]), (uy[None] + _OFF[:, 1:2]), (ut[None] + _OFF[:, 2:3]) % nth
+        nb = ((nbx * span + nby) * nth + nbt).ravel()
+        pos = np.minimum(np.searchsorted(uniq, nb), len(uniq) - 1)
+        hit = uniq[pos] == nb
+        r = np.tile(np.arange(len(uniq)), len(_OFF))[hit]
+        cc = pos[hit]
+        # connected components by label propagation with pointer jumping (a handful of passes)
+        lab = np.arange(len(uniq))
+        while True:
+            new = lab.copy()
+            np.minimum.at(new, r, lab[cc])
+            np.minimum.at(new, cc, lab[r])
+            new = new[new]
+            if np.array_equal(new, lab):
+                break
+            lab = new
+        mass = np.bincount(lab[inv], weights=w[idx], minlength=len(uniq))
+        members = idx[lab[inv] == int(np.argmax(mass))]
     mask = np.zeros(len(x), bool)
     mask[members] = True
     wm = w[members]
-    pose = se2.weighted_mean(x[members], wm if wm.sum() > 0 else None, max_iter=5)
+    pose = se2.weighted_mean(x[members], wm if wm.sum() > 0 else None, max_iter=5, tol=1e-10)
     return pose, place, mask
