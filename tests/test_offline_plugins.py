@@ -107,3 +107,12 @@ def test_opencv_sfm_bad_input(views, registry, case):
         imgs = [images[0], images[1][:200]]
     with pytest.raises(FF3DFailure):
         model.infer(imgs, K)
+
+
+def test_colmap_conformance(views, registry):
+    pytest.importorskip("pycolmap")
+    images, poses, K = views
+    model = registry.create("ff3d", "colmap")
+    check_ff3d(model, images, poses, np.repeat(K[None], len(images), 0))
+    with pytest.raises(FF3DFailure):
+        model.infer(images[:2], K)

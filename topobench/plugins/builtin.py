@@ -39,6 +39,10 @@ def _descriptors(registry: Registry) -> None:
 def _ff3d(registry: Registry) -> None:
     registry.add_ff3d("opencv-sfm", "topobench.plugins.ff3d.opencv_sfm:OpenCVSfM",
                       description="classical RootSIFT + essential matrix + PnP multi-view poses (CPU)")
+    from topobench.plugins.ff3d.colmap import colmap_status
+
+    registry.add_ff3d("colmap", "topobench.plugins.ff3d.colmap:Colmap", status=colmap_status,
+                      description="pycolmap incremental mapping on the view set (optional extra 'colmap')")
 
 
 def _datasets(registry: Registry) -> None:
