@@ -127,3 +127,39 @@ def test_single_map_frame_dataset(tmp_path, method):
         assert "map" in str(exc).lower() and len(str(exc).splitlines()) == 1, exc
         return
     assert r.metrics["n_frames"] > 0 and np.isfinite(r.metrics["ep_mean"])
+
+
+def test_query_longer_than_the_map_finishes(tmp_path):
+    """A query that drives past the end of the map (map: 12 % of the route, query: 25 %) still finishes."""
+    reg = build_registry(entry_points=False)
+
+    class ShortMap(Dataset):
+        name = "short-map"
+
+        def __init__(self):
+            self.small = reg.create("dataset", "synthetic-indoor", route_fraction=0.12)
+            self.large = reg.create("dataset", "synthetic-indoor", route_fraction=0.25)
+
+        def map_sequences(self):
+            return self.small.map_sequences()
+
+        def query_sequences(self):
+            return self.large.query_sequences()
+
+    reg.add_dataset("short-map", ShortMap)
+    for method, seed in (("ours", 0), ("vpr-ff3d", None), ("allom", 0)):
+        spec = RunSpec(method, "densevlad", None if method == "allom" else "opencv-sfm", "short-map", "night", seed,
+                       {})
+        r = execute_run(spec, out_dir=tmp_path, cache=Cache(), registry=reg)
+        assert r.metrics["n_frames"] > 40 and np.isfinite(r.metrics["ep_mean"])
+
+
+def test_vpr_ff3d_is_bit_identical_across_seeds(tmp_path):
+    reg = build_registry(entry_points=False)
+    frames = []
+    for seed in (0, 7):
+        spec = RunSpec("vpr-ff3d", "densevlad", "opencv-sfm", "synthetic-indoor", "night", seed,
+                       {"dataset.route_fraction": "0.12"})
+        r = execute_run(spec, out_dir=tmp_path / str(seed), cache=Cache(), registry=reg)
+        frames.append(r.frames[["x", "y", "yaw"]].to_numpy())
+    np.testing.assert_array_equal(frames[0], frames[1])
