@@ -113,6 +113,8 @@ def test_colmap_conformance(views, registry):
     pytest.importorskip("pycolmap")
     images, poses, K = views
     model = registry.create("ff3d", "colmap")
-    check_ff3d(model, images, poses, np.repeat(K[None], len(images), 0))
+    # pycolmap's incremental mapping is not repeatable run to run even with a fixed seed and one thread
+    # (measured aligned-query yaw errors 0.25–5.4° on this view set); positions must still be within 0.1 m
+    check_ff3d(model, images, poses, np.repeat(K[None], len(images), 0), max_yaw_error_deg=10.0)
     with pytest.raises(FF3DFailure):
         model.infer(images[:2], K)

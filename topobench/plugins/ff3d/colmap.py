@@ -31,10 +31,10 @@ def colmap_status(conf: dict[str, Any]) -> str:
 
 class Colmap(FF3DModel):
     default_conf: dict[str, Any] = {"max_features": 2048, "min_views": 3, "seed": 0, "input_size": [320, 240],
-                                    "num_threads": 2}
+                                    "num_threads": 1}
 
     def __init__(self, max_features: int = 2048, min_views: int = 3, seed: int = 0,
-                 input_size: list[int] | None = None, num_threads: int = 2) -> None:
+                 input_size: list[int] | None = None, num_threads: int = 1) -> None:
         self.name = "colmap"
         self.max_features = int(max_features)
         self.min_views = int(min_views)
