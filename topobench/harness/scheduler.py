@@ -51,12 +51,10 @@ def parse_gpus(text: str | None) -> list[str]:
 _STATE: dict[str, Any] = {}
 
 
-def _init(cache_kw: dict[str, Any], gpu_queue, threads: int = 1) -> None:
+def _init(cache_kw: dict[str, Any], threads: int = 1) -> None:
+    """Initialiser of the shared-stage pool's processes."""
     _limit_threads(threads)
-    if gpu_queue is not None:
-        os.environ["CUDA_VISIBLE_DEVICES"] = gpu_queue.get()
     _STATE["cache_kw"] = cache_kw
-    _STATE["objects"] = {}
 
 
 def _cache():
@@ -157,7 +155,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
         groups.setdefault((s.descriptor, s.dataset, tuple(sorted(s.sets.items()))), s)
     t0 = time.perf_counter()
     if groups:
-        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, None, threads)) as ex:
+        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, threads)) as ex:
             list(ex.map(_prepare_fit, groups.values()))
             jobs = []
             for s in groups.values():

@@ -12,7 +12,7 @@ import os
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -230,11 +230,6 @@ class DeployableMap(abc.ABC):
     @staticmethod
     def write_json(path: Path, obj: Mapping[str, Any]) -> None:
         path.write_text(json.dumps(obj, indent=1, sort_keys=True))
-
-
-@runtime_checkable
-class Timer(Protocol):
-    def __call__(self, stage: str) -> Any: ...
 
 
 @dataclass
