@@ -1,6 +1,7 @@
 """Result schema: atomic writes, run ids from the resolved config, validated reads."""
 
 import json
+import os
 
 import pandas as pd
 import pytest
@@ -32,14 +33,31 @@ def test_write_read_roundtrip(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]
 
 
-def test_failed_write_leaves_nothing(tmp_path):
-    class Boom(pd.DataFrame):
-        def to_csv(self, *a, **k):
-            raise OSError("No space left on device")
+def test_full_disk_while_writing_is_a_clear_error_and_leaves_nothing(tmp_path):
+    import errno
 
-    with pytest.raises(OSError):
-        R.write_result(tmp_path, _result(), Boom({"x": [1]}))
+    class FullDisk(pd.DataFrame):
+        def to_csv(self, path, *a, **k):  # half a file, then the disk is full
+            with open(path, "w") as fh:
+                fh.write("x\n1")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(UserError, match="No space left on device.*nothing was written"):
+        R.write_result(tmp_path, _result(), FullDisk({"x": [1]}))
     assert list(tmp_path.iterdir()) == []
+    # a rerun that hits a full disk keeps the previous result intact
+    good = R.write_result(tmp_path, _result(), pd.DataFrame({"e_p": [0.1]}))
+    with pytest.raises(UserError):
+        R.write_result(tmp_path, _result(), FullDisk({"x": [1]}))
+    assert [p.name for p in tmp_path.iterdir()] == [good.name]
+    assert list(R.read_result(good).frames["e_p"]) == [0.1]
+
+
+def test_pack_and_publish_roundtrip(tmp_path):
+    path = R.write_result(tmp_path / "a", _result(), pd.DataFrame({"e_p": [0.1, 0.2]}))
+    back = R.publish_result(tmp_path / "b", path.name, R.pack_result(path))
+    assert back.run == R.read_result(path).run and list(back.frames["e_p"]) == [0.1, 0.2]
+    assert (tmp_path / "b" / path.name / "frames.csv").read_bytes() == (path / "frames.csv").read_bytes()
 
 
 def test_unknown_schema_rejected(tmp_path):

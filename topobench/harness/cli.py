@@ -72,6 +72,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from topobench.harness.scheduler import parse_gpus, run_grid
 
     registry = get_registry()
+    if args.ray_address:  # fail fast, before any dataset work
+        from topobench.harness.ray_executor import check_address
+
+        check_address(args.ray_address)
+    gpus = parse_gpus(args.gpus)  # fail fast, before any dataset work
     sets = parse_sets(args.set or [])
     resolve({k: v for k, v in sets.items() if k.split(".")[0] not in PLUGIN_SECTIONS})  # fail fast
     if args.data_root:
@@ -100,7 +105,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
                   overwrite=args.overwrite)
-    gpus = parse_gpus(args.gpus)
     if args.workers == "auto":
         workers = min(os.cpu_count() or 1, 4)
     else:
@@ -114,15 +118,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     failed: list[tuple[str, str]] = []
     done = []
-    if workers > 1 or gpus:
-        report = run_grid(specs, out_dir=out, cache_kw={"root": cache.root, "enabled": cache.enabled,
-                                                         "overwrite": cache.overwrite},
-                          workers=workers, gpus=gpus, retries=args.retries, rerun=args.rerun,
-                          line=progress.line, datasets=datasets_cache)
+    executor = "ray" if args.ray_address else args.executor
+    cache_kw = {"root": cache.root, "enabled": cache.enabled, "overwrite": cache.overwrite}
+    if executor == "ray":
+        if gpus:
+            raise UserError("--gpus is for the local executor; Ray assigns the GPUs of its cluster itself")
+        from topobench.harness.ray_executor import run_grid_ray
+
+        report = run_grid_ray(specs, out_dir=out, cache_kw=cache_kw, address=args.ray_address,
+                              num_cpus=workers, retries=args.retries, rerun=args.rerun, line=progress.line,
+                              datasets=datasets_cache)
+        done = report.done
+        failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
+    elif workers > 1 or gpus:
+        report = run_grid(specs, out_dir=out, cache_kw=cache_kw, workers=workers, gpus=gpus, retries=args.retries,
+                          rerun=args.rerun, line=progress.line, datasets=datasets_cache)
         done = report.done
         failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
     objects: dict = {}
-    for i, spec in enumerate(specs if workers == 1 and not gpus else [], 1):
+    for i, spec in enumerate(specs if workers == 1 and not gpus and executor == "local" else [], 1):
         progress.line(f"[{i}/{len(specs)}] {spec.label()}")
         try:
             result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=args.rerun,
@@ -149,19 +163,115 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from topobench.harness.results import iter_results
-    from topobench.leaderboard.table import leaderboard, render, results_frame
-
+def _where(items: Sequence[str] | None) -> dict[str, str]:
     where = {}
-    for item in args.where or []:
+    for item in items or []:
         k, sep, v = item.partition("=")
         if not sep:
             raise UserError(f"malformed --where {item!r}: expected key=value")
         where[k] = v
+    return where
+
+
+def _results(paths: Sequence[str], where: dict[str, str] | None = None) -> list:
+    """Stored results under ``paths`` that match ``where`` (fields of the leaderboard's flat rows)."""
+    from topobench.harness.results import iter_results
+
+    runs = list(iter_results(*[Path(p) for p in paths]))
+    if not runs:
+        raise UserError(f"no results found in {', '.join(paths)}")
+    out = []
+    for r in runs:
+        row = r.flat()
+        for k in (where or {}):
+            if k not in row:
+                raise UserError(f"--where {k}: no such field; fields: {', '.join(sorted(row))}")
+        if all(str(row[k]) == v for k, v in (where or {}).items()):
+            out.append(r)
+    if not out:
+        raise UserError("no runs match the filter")
+    return out
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from topobench.harness.results import iter_results
+    from topobench.leaderboard.table import leaderboard, matrix, render, render_matrix, results_frame, tolerance_note
+
+    where = _where(args.where)
     by = [b for b in (args.by or "method").split(",") if b]
     df = results_frame(iter_results(*[Path(p) for p in args.results]))
-    print(render(leaderboard(df, by=by, where=where), args.format, by=by))
+    if args.matrix:
+        axes = [a for a in args.matrix.split(",") if a]
+        if len(axes) != 2:
+            raise UserError(f"--matrix {args.matrix!r}: expected two fields, e.g. descriptor,ff3d")
+        print(render_matrix(matrix(df, axes[0], axes[1], args.metric, where=where), args.format))
+        return 0
+    if args.ci is not None and not 0 < args.ci < 100:
+        raise UserError(f"--ci {args.ci:g}: expected a confidence level in (0, 100), e.g. 95")
+    table = leaderboard(df, by=by, where=where, latency=args.latency, ci=args.ci)
+    print(render(table, args.format, by=by))
+    note = tolerance_note(df)
+    if note and args.format not in ("csv", "json"):
+        print("\n" + note)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from topobench.leaderboard import plots
+
+    out = Path(args.output)
+    kind = args.plot
+    if kind == "trajectory":
+        runs = _results(args.results, _where(args.where))
+        if len(runs) > 1:
+            raise UserError(f"{len(runs)} runs match; narrow with --where (e.g. method=ours --where seed=0) or "
+                            "give one run directory")
+        path = plots.plot_trajectory(runs[0], out)
+    elif kind == "errors":
+        path = plots.plot_errors_over_frames(_results(args.results, _where(args.where)), out,
+                                             fields=args.by.split(","))
+    elif kind == "recall":
+        path = plots.plot_recall(_results(args.results, _where(args.where)), out, fields=args.by.split(","))
+    elif kind == "sweep":
+        from topobench.leaderboard.table import results_frame
+
+        df = results_frame(_results(args.results, _where(args.where)))
+        path = plots.plot_sweep(df.to_dict("records"), args.param, out, metric=args.metric, group=args.by)
+    else:  # map
+        path = _plot_map(args, out)
+    print(f"wrote {path}")
+    return 0
+
+
+def _plot_map(args: argparse.Namespace, out: Path) -> Path:
+    import numpy as np
+
+    from topobench.harness.cache import Cache
+    from topobench.harness.config import parse_sets
+    from topobench.harness.registry import get_registry
+    from topobench.harness.runner import Resolved, RunSpec, map_dir_of
+    from topobench.leaderboard import plots
+
+    registry = get_registry()
+    cls = registry.get("method", args.method).load()
+    from topobench.plugins.methods.ours import TopoMap
+
+    if getattr(cls, "map_type", None) is not TopoMap:
+        raise UserError(f"method {args.method!r} does not build a topometric map (plot map draws ours' places)")
+    sets = parse_sets(args.set or [])
+    spec = RunSpec(args.method, args.descriptor, args.ff3d, args.dataset, "", 0, sets)
+    res = Resolved(spec, registry)
+    ds = res.entries["dataset"].create(**res.overrides["dataset"])
+    map_dir = map_dir_of(spec, Cache(), registry)
+    poses = np.concatenate([[f.pose for f in s.frames] for s in ds.map_sequences()])
+    return plots.plot_topomap(map_dir, out, map_poses=poses)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from topobench.leaderboard.report import write_report
+
+    path = write_report(_results(args.results, _where(args.where)), Path(args.output), title=args.title)
+    print(f"wrote {path} (figures in {path.parent / (path.stem + '_files')})")
     return 0
 
 
@@ -243,6 +353,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "one per CPU core, at most 4; 1 runs everything in this process)")
     r.add_argument("--gpus", help="comma list of GPU ids or 'auto': one worker per GPU, pinned with "
                    "CUDA_VISIBLE_DEVICES")
+    r.add_argument("--executor", default="local", choices=["local", "ray"],
+                   help="local (default): worker processes on this machine; ray: tasks on a Ray cluster (optional "
+                   "extra 'ray'; without --ray-address a local Ray with --workers CPUs is started)")
+    r.add_argument("--ray-address", help="address of an existing Ray cluster (host:port, ray://host:10001 or "
+                   "auto); implies --executor ray")
     r.add_argument("--retries", type=int, default=1, help="retries of a run whose process crashed (default 1)")
     r.add_argument("--show-config", action="store_true", help="print the resolved configuration and exit")
     r.add_argument("--quiet", action="store_true", help="no progress output")
@@ -253,7 +368,47 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv", "json", "html", "plain"])
     lb.add_argument("--by", default="method", help="comma list of run fields to group by (default method)")
     lb.add_argument("--where", action="append", metavar="KEY=VALUE", help="keep runs whose field equals value")
+    lb.add_argument("--matrix", metavar="ROWS,COLS", help="a ROWS × COLS matrix per method instead (the "
+                    "descriptor × FF3D matrix: descriptor,ff3d)")
+    lb.add_argument("--metric", default="auc_avg", help="the matrix's cell value (default auc_avg: the mean over "
+                    "datasets of per-dataset AUCs; other metrics need one dataset)")
+    lb.add_argument("--latency", action="store_true", help="add online latency per frame (total and FF3D) columns")
+    lb.add_argument("--ci", type=float, metavar="LEVEL", help="bootstrap confidence intervals at LEVEL percent "
+                    "over seeds and frames (e.g. 95; the paper reports none)")
     lb.set_defaults(func=cmd_leaderboard)
+
+    pt = sub.add_parser("plot", help="plots of stored results (PNG or SVG by the output suffix)")
+    psub = pt.add_subparsers(dest="plot", metavar="PLOT", parser_class=_Parser, required=True)
+    helps = {"trajectory": "estimate vs ground truth of one run, coloured by position error",
+             "errors": "position error over frames of several runs on one query",
+             "recall": "recall curves R_loc(λr, λδ) with their AUC, per group and dataset",
+             "sweep": "a metric against a swept config value (e.g. config.filter.n_particles)"}
+    for name, text in helps.items():
+        q = psub.add_parser(name, help=text, description=text)
+        q.add_argument("results", nargs="+", help="results directories (or run directories)")
+        q.add_argument("--where", action="append", metavar="KEY=VALUE", help="keep runs whose field equals value")
+        q.add_argument("--by", default="method", help="group/label field(s) (default method)")
+        q.add_argument("-o", "--output", default=f"{name}.png")
+        if name == "sweep":
+            q.add_argument("--param", required=True, help="the swept field, e.g. config.filter.n_particles")
+            q.add_argument("--metric", default="auc")
+        q.set_defaults(func=cmd_plot)
+    q = psub.add_parser("map", help="the topometric map of ours: place ellipses, headings, representatives",
+                        description="Build (or load from the cache) a method's deployable map and draw it.")
+    q.add_argument("--method", default="ours")
+    q.add_argument("--descriptor", default=DEFAULT_DESCRIPTOR)
+    q.add_argument("--ff3d", default=DEFAULT_FF3D)
+    q.add_argument("--dataset", default=DEFAULT_DATASET)
+    q.add_argument("--set", action="append", metavar="KEY=VALUE")
+    q.add_argument("-o", "--output", default="map.png")
+    q.set_defaults(func=cmd_plot)
+
+    rp = sub.add_parser("report", help="one static offline HTML page: leaderboards, matrix and plots")
+    rp.add_argument("results", nargs="+", help="results directories (or run directories)")
+    rp.add_argument("--where", action="append", metavar="KEY=VALUE")
+    rp.add_argument("-o", "--output", default="report.html")
+    rp.add_argument("--title", default="topobench report")
+    rp.set_defaults(func=cmd_report)
 
     pl = sub.add_parser("plugins", help="list every registered descriptor, FF3D model, method and dataset")
     pl.set_defaults(func=cmd_plugins)

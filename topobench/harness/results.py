@@ -17,7 +17,8 @@ import pandas as pd
 from topobench.harness.config import config_hash
 from topobench.harness.errors import UserError
 
-__all__ = ["SCHEMA_VERSION", "RunResult", "run_id", "write_result", "read_result", "iter_results",
+__all__ = ["SCHEMA_VERSION", "RunResult", "run_id", "write_result", "read_result", "iter_results", "pack_result",
+           "publish_result",
            "RUN_FIELDS", "METRIC_KEYS"]
 
 SCHEMA_VERSION = 1
@@ -80,16 +81,41 @@ class RunResult:
         return row
 
 
+def _publish(out_dir: Path, name: str, fill) -> Path:
+    """Create ``out_dir/name/`` atomically: ``fill(tmpdir)`` writes a temporary sibling, a rename publishes it.
+    A failure (a crash, a full disk) removes the temporary directory and leaves any previous entry intact."""
+    out_dir = Path(out_dir)
+    final = out_dir / name
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{name}-", dir=out_dir))
+    except OSError as exc:
+        raise UserError(f"cannot write the result {name} into {out_dir}: {exc.strerror or exc}") from exc
+    try:
+        fill(tmp)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise UserError(f"cannot write the result {name} into {out_dir}: {exc.strerror or exc}; nothing was "
+                        "written (free some space or choose another --out, then rerun: finished runs are kept)"
+                        ) from exc
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
 def write_result(out_dir: Path, result: RunResult, frames: pd.DataFrame,
                  extra_files: Mapping[str, Path] | None = None) -> Path:
     """Write ``out_dir/<run_id>/`` atomically: a temporary sibling directory, then a rename.
 
-    A crash (or a full disk) leaves at most a ``.tmp-*`` directory, never a finished-looking partial run.
+    A crash (or a full disk: :class:`UserError` naming the cause) leaves at most a ``.tmp-*`` directory,
+    never a finished-looking partial run.
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    final = out_dir / result.run_id
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{result.run_id}-", dir=out_dir))
-    try:
+
+    def fill(tmp: Path) -> None:
         frames.to_csv(tmp / "frames.csv", index=False)
         for name, src in (extra_files or {}).items():
             shutil.copy2(src, tmp / name)
@@ -97,15 +123,26 @@ def write_result(out_dir: Path, result: RunResult, frames: pd.DataFrame,
             json.dump(result.to_json(), fh, indent=1, default=_json_default)
             fh.flush()
             os.fsync(fh.fileno())
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    final = _publish(Path(out_dir), result.run_id, fill)
     result.path = final
     result._frames = frames
     return final
+
+
+def pack_result(path: Path) -> dict[str, bytes]:
+    """The files of a result directory as bytes (to ship a result from a remote worker to the driver)."""
+    return {p.name: p.read_bytes() for p in sorted(Path(path).iterdir()) if p.is_file()}
+
+
+def publish_result(out_dir: Path, name: str, files: Mapping[str, bytes]) -> RunResult:
+    """Write a packed result (:func:`pack_result`) as ``out_dir/name/``, atomically like :func:`write_result`."""
+
+    def fill(tmp: Path) -> None:
+        for fname, data in files.items():
+            (tmp / fname).write_bytes(data)
+
+    return read_result(_publish(Path(out_dir), name, fill))
 
 
 def _json_default(obj: Any) -> Any:

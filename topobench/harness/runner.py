@@ -30,7 +30,7 @@ from topobench.harness.results import RunResult, find_existing, make_run, read_r
 from topobench.harness.specs import Dataset, Descriptor, MethodContext, QueryFrame, Sequence
 from topobench.harness.timing import StageTimer
 
-__all__ = ["RunSpec", "execute_run", "compute_descriptors", "query_stream", "Progress"]
+__all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descriptors", "query_stream", "Progress"]
 
 Progress = Callable[[str, int, int], None]
 
@@ -159,20 +159,43 @@ class Resolved:
         self.plugin_conf = {k: {**confs[k], **self.overrides[k]} for k in confs}
 
 
-def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
-                rerun: bool = False, progress: Progress | None = None,
-                objects: dict[str, Any] | None = None, map_only: bool = False) -> RunResult | None:
-    """Execute one run (or return the stored result of the identical configuration) and store it.
-
-    ``map_only``: stop once the run's deployable map is in the cache (a scheduler's shared stage)."""
-    registry = registry or get_registry()
+def _plan(spec: RunSpec, registry: Registry) -> tuple[Resolved, Any, dict[str, Any], dict[str, Any]]:
     res = Resolved(spec, registry)
-    method_entry = res.entries["method"]
-    method = method_entry.create(**res.overrides["method"])
+    method = res.entries["method"].create(**res.overrides["method"])
     sections = getattr(method, "config_sections", tuple(res.core))
     run_config = {"core": {s: res.core[s] for s in sections if s in res.core}, **{
         k: v for k, v in res.plugin_conf.items()}}
     run = make_run(spec.method, spec.descriptor, spec.ff3d, spec.dataset, spec.query, spec.seed, run_config)
+    return res, method, run_config, run
+
+
+def planned_run(spec: RunSpec, registry: Registry | None = None) -> dict[str, Any]:
+    """The stored ``run`` record (fields + resolved config + its hash) that ``spec`` will produce: its
+    :func:`~topobench.harness.results.run_id` names the result directory, so a scheduler can skip finished
+    runs without executing anything."""
+    return _plan(spec, registry or get_registry())[3]
+
+
+def map_dir_of(spec: RunSpec, cache: Cache, registry: Registry | None = None, out_dir: Path | None = None) -> Path:
+    """The cache directory of ``spec``'s deployable map, built first if the cache lacks it."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = execute_run(spec, out_dir=Path(out_dir or tmp), cache=cache, registry=registry, rerun=True,
+                           map_only=True)
+    assert isinstance(path, Path)
+    return path
+
+
+def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
+                rerun: bool = False, progress: Progress | None = None,
+                objects: dict[str, Any] | None = None, map_only: bool = False) -> RunResult | Path | None:
+    """Execute one run (or return the stored result of the identical configuration) and store it.
+
+    ``map_only``: stop once the run's deployable map is in the cache (a scheduler's shared stage) and return
+    its directory (see :func:`map_dir_of`)."""
+    registry = registry or get_registry()
+    res, method, run_config, run = _plan(spec, registry)
     existing = find_existing(out_dir, run)
     if existing is not None and not rerun:
         return read_result(existing)
@@ -228,7 +251,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         map_dir = cache.put_dir("maps", map_key, built.save)
     map_build_s = time.perf_counter() - t0
     if map_only:
-        return None
+        return map_dir
     size = method.map_type.size_bytes(map_dir)
     deployable = method.map_type.load(map_dir)
 

@@ -20,7 +20,7 @@ from typing import Any
 from topobench.harness.errors import UserError
 from topobench.harness.runner import RunSpec
 
-__all__ = ["GridReport", "run_grid", "parse_gpus"]
+__all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs"]
 
 
 @dataclass
@@ -131,6 +131,30 @@ def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, l
     Path(log + ".json").write_text(json.dumps(status))
 
 
+def log_name(spec: RunSpec) -> str:
+    """The file name (without suffix) of a run's log in ``<out>/.logs/``."""
+    return spec.label().replace(" / ", "_").replace(" ", "-").replace(":", "-")
+
+
+def shared_stage_specs(specs: Sequence[RunSpec], datasets: dict[str, Any] | None = None
+                       ) -> tuple[list[RunSpec], list[tuple[RunSpec, str]], list[RunSpec]]:
+    """The shared stages of a grid: one spec per descriptor state to fit (descriptor, dataset, config), one
+    (spec, sequence) per descriptor table to compute, one spec per deployable map (method, descriptor, FF3D,
+    dataset, config). ``datasets`` maps dataset names to created datasets (for their sequence names)."""
+    groups: dict[tuple, RunSpec] = {}
+    maps: dict[tuple, RunSpec] = {}
+    for s in specs:
+        conf = tuple(sorted(s.sets.items()))
+        groups.setdefault((s.descriptor, s.dataset, conf), s)
+        maps.setdefault((s.method, s.descriptor, s.ff3d, s.dataset, conf), s)
+    seqs = []
+    for s in groups.values():
+        ds = (datasets or {}).get(s.dataset)
+        names = [q.name for q in ds.map_sequences() + ds.query_sequences()] if ds is not None else []
+        seqs += [(s, name) for name in names]
+    return list(groups.values()), seqs, list(maps.values())
+
+
 def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
              gpus: Sequence[str] = (), retries: int = 1, rerun: bool = False,
              line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None) -> GridReport:
@@ -149,33 +173,38 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     logs = Path(out_dir) / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
 
+    # resume: finished runs (same config hash) are skipped here, without starting a process for them
+    from topobench.harness.results import find_existing
+    from topobench.harness.runner import planned_run
+
+    todo = []
+    for i, s in enumerate(specs):
+        existing = None if rerun else find_existing(out_dir, planned_run(s))
+        if existing is not None:
+            report.done.append(read_result(existing))
+        else:
+            todo.append(i)
+    if len(todo) < len(specs):
+        line(f"  {len(specs) - len(todo)} run(s) already finished in {out_dir} (resume; --rerun forces)")
+    n_skipped = len(specs) - len(todo)
+
     # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, in parallel
-    groups: dict[tuple, RunSpec] = {}
-    for s in specs:
-        groups.setdefault((s.descriptor, s.dataset, tuple(sorted(s.sets.items()))), s)
+    fits, seqs, maps = shared_stage_specs([specs[i] for i in todo], datasets)
     t0 = time.perf_counter()
-    if groups:
+    if fits:
         with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, threads)) as ex:
-            list(ex.map(_prepare_fit, groups.values()))
-            jobs = []
-            for s in groups.values():
-                ds = (datasets or {}).get(s.dataset)
-                names = [q.name for q in ds.map_sequences() + ds.query_sequences()] if ds is not None else []
-                jobs += [ex.submit(_prepare_descriptors, s, name) for name in names]
-            for j in jobs:
+            list(ex.map(_prepare_fit, fits))
+            for j in [ex.submit(_prepare_descriptors, s, name) for s, name in seqs]:
                 j.result()
             # deployable maps, once per (method, descriptor, FF3D, dataset, config), in parallel
-            maps: dict[tuple, RunSpec] = {}
-            for s in specs:
-                maps.setdefault((s.method, s.descriptor, s.ff3d, s.dataset, tuple(sorted(s.sets.items()))), s)
-            for j in [ex.submit(_prepare_map, s, str(out_dir)) for s in maps.values()]:
+            for j in [ex.submit(_prepare_map, s, str(out_dir)) for s in maps]:
                 try:
                     j.result()
                 except Exception as exc:  # noqa: BLE001 - the run itself will fail with its own log
                     line(f"  map stage failed ({type(exc).__name__}: {exc}); its runs will report it")
         line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")
 
-    queue = list(range(len(specs)))
+    queue = list(todo)
     attempts = [0] * len(specs)
     free_gpus = list(gpus)
     running: dict[int, tuple[Any, str, str | None]] = {}
@@ -185,8 +214,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
             i = queue.pop(0)
             s = specs[i]
             gpu = free_gpus.pop(0) if gpus else None
-            name = s.label().replace(" / ", "_").replace(" ", "-").replace(":", "-")
-            log = str(logs / f"{name}.log")
+            log = str(logs / f"{log_name(s)}.log")
             Path(log + ".json").unlink(missing_ok=True)
             proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu, threads),
                                daemon=False)
@@ -208,7 +236,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
                 report.done.append(r)
                 k = len(report.done) + len(report.failed)
                 el = time.perf_counter() - started
-                eta = el / k * (len(specs) - k)
+                eta = el / max(k - n_skipped, 1) * (len(specs) - k)
                 line(f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
                      f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s; ETA {eta:.0f} s)")
                 continue

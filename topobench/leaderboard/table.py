@@ -12,34 +12,94 @@ from topobench.harness.errors import UserError
 from topobench.harness.metrics import aggregate
 from topobench.harness.results import RunResult
 
-__all__ = ["results_frame", "leaderboard", "render", "COLUMNS"]
+__all__ = ["results_frame", "leaderboard", "render", "matrix", "render_matrix", "tolerance_note", "COLUMNS",
+           "LATENCY_COLUMNS"]
 
 COLUMNS = {"ep_mean": "e_p mean [m]", "ep_median": "e_p med. [m]", "ep_p90": "e_p P90 [m]",
            "eth_mean": "e_θ mean [°]", "eth_median": "e_θ med. [°]", "eth_p90": "e_θ P90 [°]", "auc": "AUC",
            "map_size_mib": "map [MiB]"}
-LOWER_IS_BETTER = {"ep_mean", "ep_median", "ep_p90", "eth_mean", "eth_median", "eth_p90", "map_size_mib"}
+LATENCY_COLUMNS = {"latency_ms": "ms/frame", "ff3d_ms": "FF3D ms/frame"}
+LOWER_IS_BETTER = {"ep_mean", "ep_median", "ep_p90", "eth_mean", "eth_median", "eth_p90", "map_size_mib",
+                   *LATENCY_COLUMNS}
+_NOT_ONLINE = {"map_descriptors_s", "map_build_s", "total_s"}
+
+
+def _latencies(row: dict) -> tuple[float, float, int]:
+    """Online latency per query frame [ms] from a run's stored stage totals (DESIGN §3.3 timing keys: every
+    ``*_s`` stage of localization, not the map stages), the FF3D share of it, and the FF3D cache hits."""
+    n = row.get("timing.n_query_frames") or row.get("n_frames") or 0
+    stages = [k for k in row if k.startswith("timing.") and k.endswith("_s") and k[7:] not in _NOT_ONLINE]
+    total = sum(float(row[k]) for k in stages if pd.notna(row[k]))
+    ff3d = float(row.get("timing.ff3d_s") or 0.0)
+    hits = int(row.get("timing.ff3d_cache_hits") or 0)
+    return (1e3 * total / n, 1e3 * ff3d / n, hits) if n else (float("nan"), float("nan"), hits)
 
 
 def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
-    rows = [r.flat() for r in results if r.status == "ok"]
+    rows = []
+    for r in results:
+        if r.status != "ok":
+            continue
+        row = r.flat()
+        row["latency_ms"], row["ff3d_ms"], row["ff3d_cache_hits"] = _latencies(row)
+        row["path"] = str(r.path) if r.path is not None else None
+        rows.append(row)
     if not rows:
         raise UserError("no finished runs found in the given results")
-    return pd.DataFrame(rows)
+    df = pd.DataFrame(rows)
+    _check_tolerances(df)
+    return df
 
 
-def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[str, str] | None = None
-                ) -> pd.DataFrame:
-    """One row per (dataset, *by): the Table 2 columns, run/seed counts, a flag for incomplete seeds."""
+def _check_tolerances(df: pd.DataFrame) -> None:
+    """One dataset, one pair of tolerances: runs of a dataset scored with different (r, δ) cannot be
+    aggregated (an AUC depends on them)."""
+    if "tolerance_r" not in df:
+        return
+    for name, g in df.groupby("dataset"):
+        pairs = {(r, d) for r, d in zip(g["tolerance_r"], g["tolerance_delta"], strict=True) if pd.notna(r)}
+        if len(pairs) > 1:
+            shown = ", ".join(f"({r:g} m, {d:g}°)" for r, d in sorted(pairs))
+            raise UserError(f"dataset {name!r}: its runs were scored with different tolerances {shown}; their "
+                            "AUCs cannot be aggregated (rerun them, or filter with --where)")
+
+
+def tolerance_note(df: pd.DataFrame) -> str | None:
+    """A note when several datasets with different tolerances are shown side by side."""
+    if "tolerance_r" not in df or df["dataset"].nunique() < 2:
+        return None
+    tol = df.groupby("dataset")[["tolerance_r", "tolerance_delta"]].first()
+    if len({tuple(v) for v in tol.to_numpy()}) < 2:
+        return None
+    shown = "; ".join(f"{d}: ({r:g} m, {t:g}°)" for d, (r, t) in tol.iterrows())
+    return (f"note: datasets use different tolerances ({shown}); each AUC uses its dataset's own, AUC_avg "
+            "averages those AUCs, and errors in metres are never averaged across datasets")
+
+
+def _filter(df: pd.DataFrame, where: dict[str, str] | None) -> pd.DataFrame:
     for key, value in (where or {}).items():
         if key not in df:
             raise UserError(f"--where {key}: no such field; fields: {', '.join(sorted(df.columns))}")
         df = df[df[key].astype(str) == value]
     if df.empty:
         raise UserError("no runs match the filter")
+    return df
+
+
+def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[str, str] | None = None,
+                latency: bool = False, ci: float | None = None, n_boot: int = 1000,
+                rng: np.random.Generator | None = None) -> pd.DataFrame:
+    """One row per (dataset, *by): the Table 2 columns, run/seed counts, a flag for incomplete seeds.
+
+    ``latency`` adds the online latency per frame (and its FF3D share) from the stored timings; ``ci``
+    (e.g. 95) adds bootstrap confidence intervals ``<key>_lo``/``<key>_hi`` over frames and seeds
+    (:func:`topobench.leaderboard.stats.bootstrap_cell`; reads each run's frames table).
+    """
+    df = _filter(df, where)
     for key in by:
         if key not in df:
             raise UserError(f"--by {key}: no such field; fields: {', '.join(sorted(df.columns))}")
-    keys = [k for k in COLUMNS]
+    keys = list(COLUMNS) + (list(LATENCY_COLUMNS) if latency else [])
     recs = df.to_dict("records")
     agg = aggregate(recs, keys=keys, group=by)
     rows = []
@@ -54,6 +114,17 @@ def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[s
         row["queries"] = cell["n_queries"]
         row["seeds"] = max(n_seeds.values())
         row["incomplete"] = len(set(n_seeds.values())) > 1
+        if latency:
+            sel = [r for r in recs if (*(r.get(b) for b in by), r["dataset"]) == gkey]
+            row["ff3d_cached"] = any(int(r.get("ff3d_cache_hits") or 0) > 0 for r in sel)
+        if ci is not None:
+            from topobench.leaderboard.stats import bootstrap_cell
+
+            sel = [r for r in recs if (*(r.get(b) for b in by), r["dataset"]) == gkey]
+            bounds = bootstrap_cell(sel, level=ci, n_boot=n_boot,
+                                    rng=rng if rng is not None else np.random.default_rng(0))
+            for k, (lo, hi) in bounds.items():
+                row[f"{k}_lo"], row[f"{k}_hi"] = lo, hi
         rows.append(row)
     out = pd.DataFrame(rows).sort_values(["dataset", *by]).reset_index(drop=True)
     if "method" in out:
@@ -71,12 +142,26 @@ def _keeps_images(method: str) -> bool:
         return True
 
 
+def _fmt(col: str, v: float) -> str:
+    if pd.isna(v):
+        return "–"
+    return f"{v:.1f}" if col in ("map_size_mib", *LATENCY_COLUMNS) else f"{v:.3f}"
+
+
+_BOLD = {"markdown": "**{}**", "latex": "\\textbf{{{}}}", "html": "<b>{}</b>"}
+_UNDER = {"markdown": "<u>{}</u>", "latex": "\\underline{{{}}}", "html": "<u>{}</u>"}
+_TABLEFMT = {"markdown": "github", "latex": "latex_raw", "html": "unsafehtml", "plain": "simple"}
+
+
 def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("method",)) -> str:
-    """Render a leaderboard; in markdown/latex/html the best value per dataset and column is bold."""
+    """Render a leaderboard; in markdown/latex/html the best value per dataset and column is bold, the
+    smallest map among methods that keep reference images underlined; with CIs a cell reads
+    ``value [lo, hi]``."""
     if fmt == "json":
         return json.dumps(table.to_dict("records"), indent=1, default=float)
     if fmt == "csv":
         return table.to_csv(index=False)
+    columns = dict(COLUMNS) | {k: v for k, v in LATENCY_COLUMNS.items() if k in table}
     shown = table.astype(object)
     underline = set()
     if "keeps_images" in table:
@@ -84,27 +169,120 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
             keep = [i for i in idx if table.loc[i, "keeps_images"]]
             if len(keep) > 1:
                 underline.add(min(keep, key=lambda i: table.loc[i, "map_size_mib"]))
-    for col in COLUMNS:
+    for col in columns:
         for _, idx in table.groupby("dataset").groups.items():
             vals = table.loc[idx, col]
             best = vals.min() if col in LOWER_IS_BETTER else vals.max()
             for i in idx:
                 v = table.loc[i, col]
-                txt = f"{v:.3f}" if col != "map_size_mib" else f"{v:.1f}"
-                if col == "map_size_mib" and i in underline:
-                    txt = {"markdown": f"<u>{txt}</u>", "latex": f"\\underline{{{txt}}}",
-                           "html": f"<u>{txt}</u>"}.get(fmt, txt)
-                if len(idx) > 1 and np.isclose(v, best):
-                    txt = {"markdown": f"**{txt}**", "latex": f"\\textbf{{{txt}}}",
-                           "html": f"<b>{txt}</b>"}.get(fmt, txt)
+                txt = _fmt(col, v)
+                if col == "map_size_mib" and i in underline and fmt in _UNDER:
+                    txt = _UNDER[fmt].format(txt)
+                if len(idx) > 1 and pd.notna(v) and np.isclose(v, best) and fmt in _BOLD:
+                    txt = _BOLD[fmt].format(txt)
+                if f"{col}_lo" in table:
+                    txt += f" [{_fmt(col, table.loc[i, f'{col}_lo'])}, {_fmt(col, table.loc[i, f'{col}_hi'])}]"
                 shown.loc[i, col] = txt
-    shown = shown.rename(columns=COLUMNS)
+    shown = shown.rename(columns=columns)
     from tabulate import tabulate
 
-    tablefmt = {"markdown": "github", "latex": "latex_raw", "html": "unsafe_html", "plain": "simple"}[fmt]
-    hidden = [c for c in ("incomplete", "keeps_images") if c in shown]
-    text = tabulate(shown.drop(columns=hidden), headers="keys", tablefmt=tablefmt, showindex=False,
+    hidden = [c for c in table.columns if c in ("incomplete", "keeps_images", "ff3d_cached")
+              or c.endswith(("_lo", "_hi"))]
+    text = tabulate(shown.drop(columns=hidden), headers="keys", tablefmt=_TABLEFMT[fmt], showindex=False,
                     disable_numparse=True)
+    notes = []
     if table["incomplete"].any():
-        text += "\n\nwarning: some cells mix query sequences with different numbers of seeds"
+        notes.append("warning: some cells mix query sequences with different numbers of seeds")
+    if "ff3d_cached" in table and table["ff3d_cached"].any():
+        notes.append("note: some latencies include FF3D outputs served from the cache (rerun with --no-cache "
+                     "to time the model)")
+    if any(c.endswith("_lo") for c in table.columns):
+        notes.append("intervals: bootstrap over seeds and frames (the paper reports none)")
+    if notes:
+        sep = "<br>\n" if fmt == "html" else "\n"
+        text += "\n\n" + sep.join(notes)
     return text
+
+
+def matrix(df: pd.DataFrame, rows: str = "descriptor", cols: str = "ff3d", metric: str = "auc_avg",
+           where: dict[str, str] | None = None) -> dict[str, pd.DataFrame]:
+    """The descriptor × FF3D matrix, one per method: cell = ``metric`` aggregated as DESIGN §3.4.
+
+    ``auc_avg`` is the equal-weight mean over datasets of per-dataset AUCs (each with its own tolerances);
+    any other metric needs a single dataset (errors in metres are never averaged across datasets).
+    Runs that ignore a choice (ALLOM: no FF3D) appear in column ``-``. Returns ``{method: DataFrame}``
+    with the cell values, and ``.attrs["runs"]`` holding the run counts behind each cell.
+    """
+    df = _filter(df, where)
+    for key in (rows, cols):
+        if key not in df:
+            raise UserError(f"--matrix {key}: no such field; fields: {', '.join(sorted(df.columns))}")
+    df = df.assign(**{rows: df[rows].fillna("-"), cols: df[cols].fillna("-")})
+    if metric == "auc_avg":
+        keys = ["auc"]
+    elif metric in COLUMNS or metric in LATENCY_COLUMNS:
+        if df["dataset"].nunique() > 1:
+            raise UserError(f"--metric {metric}: the results span datasets {sorted(df['dataset'].unique())}; "
+                            "only auc_avg may combine datasets (add --where dataset=NAME)")
+        keys = [metric]
+    else:
+        raise UserError(f"--metric {metric!r}: expected auc_avg or one of {', '.join([*COLUMNS, *LATENCY_COLUMNS])}")
+    out: dict[str, pd.DataFrame] = {}
+    group = ("method", rows, cols)
+    agg = aggregate(df.to_dict("records"), keys=keys, group=group)
+    for method in sorted(df["method"].unique()):
+        cells: dict[tuple[str, str], float] = {}
+        counts: dict[tuple[str, str], int] = {}
+        for gkey, cell in agg.items():
+            if gkey[0] != method:
+                continue
+            if metric == "auc_avg" and gkey[-1] == "*":
+                cells[(gkey[1], gkey[2])] = cell["auc_avg"]
+            elif metric != "auc_avg" and gkey[-1] != "*":
+                cells[(gkey[1], gkey[2])] = cell[metric]
+            if gkey[-1] != "*":
+                counts[(gkey[1], gkey[2])] = counts.get((gkey[1], gkey[2]), 0) + cell["n_runs"]
+        r_vals = sorted({k[0] for k in cells})
+        c_vals = sorted({k[1] for k in cells})
+        m = pd.DataFrame([[cells.get((r, c), np.nan) for c in c_vals] for r in r_vals], index=r_vals, columns=c_vals)
+        m.index.name, m.columns.name = rows, cols
+        m.attrs["runs"] = counts
+        m.attrs["metric"] = metric
+        out[method] = m
+    return out
+
+
+def render_matrix(mats: dict[str, pd.DataFrame], fmt: str = "markdown") -> str:
+    """Render :func:`matrix` output, one table per method; the best cell of each is bold."""
+    from tabulate import tabulate
+
+    if fmt == "json":
+        return json.dumps({m: {"rows": t.index.name, "cols": t.columns.name, "metric": t.attrs.get("metric"),
+                               "values": {r: t.loc[r].to_dict() for r in t.index}} for m, t in mats.items()},
+                          indent=1, default=float)
+    parts = []
+    for method, t in mats.items():
+        metric = t.attrs.get("metric", "auc_avg")
+        if fmt == "csv":
+            parts.append(t.assign(method=method).reset_index().to_csv(index=False))
+            continue
+        lower = metric in LOWER_IS_BETTER
+        finite = t.to_numpy()[np.isfinite(t.to_numpy(dtype=float))]
+        best = (finite.min() if lower else finite.max()) if finite.size else np.nan
+        body = []
+        for r in t.index:
+            line = [r]
+            for c in t.columns:
+                v = t.loc[r, c]
+                txt = _fmt(metric, v) if pd.notna(v) else "–"
+                if pd.notna(v) and t.size > 1 and np.isclose(v, best) and fmt in _BOLD:
+                    txt = _BOLD[fmt].format(txt)
+                n = t.attrs.get("runs", {}).get((r, c))
+                line.append(f"{txt} ({n})" if n and fmt != "latex" else txt)
+            body.append(line)
+        head = [f"{t.index.name} \\ {t.columns.name}", *t.columns]
+        title = f"{method}: {metric} (runs per cell in parentheses)"
+        table = tabulate(body, headers=head, tablefmt=_TABLEFMT.get(fmt, "github"), disable_numparse=True)
+        parts.append({"markdown": f"**{title}**\n\n{table}", "html": f"<h3>{title}</h3>\n{table}"}.get(
+            fmt, f"{title}\n{table}"))
+    return "\n\n".join(parts)
