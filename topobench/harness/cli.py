@@ -305,6 +305,36 @@ def cmd_cache(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_datasets_check(args: argparse.Namespace) -> int:
+    """Validate a dataset's layout: per sequence its role, frames, time span, trajectory length, problems."""
+    import numpy as np
+    from tabulate import tabulate
+
+    from topobench.harness.config import parse_sets, resolve
+    from topobench.harness.registry import get_registry
+
+    entry = get_registry().get("dataset", args.dataset)
+    sets = parse_sets(args.set or [])
+    if args.data_root:
+        sets["dataset.data_root"] = args.data_root
+    _, plugin = resolve(sets, {"dataset": entry.default_conf()})
+    ds = entry.create(**plugin["dataset"])
+    rows = []
+    for role, seqs in (("map", ds.map_sequences()), ("query", ds.query_sequences())):
+        for s in seqs:
+            p = s.poses
+            length = float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+            span = s.frames[-1].timestamp - s.frames[0].timestamp if s.frames else 0.0
+            rows.append((s.name, role, len(s), f"{span:.2f}", f"{length:.2f}"))
+    print(f"{ds.name}: tolerances ({ds.tolerances[0]:g} m, {ds.tolerances[1]:g}°), query stride {ds.query_stride}")
+    print(tabulate(rows, headers=["sequence", "role", "frames", "time span [s]", "trajectory [m]"]))
+    problems = [line for p in getattr(ds, "problems", {}).values() for line in p.lines()]
+    print("problems: " + ("none" if not problems else f"{len(problems)}"))
+    for line in problems:
+        print(f"  {line}")
+    return 0
+
+
 def cmd_world_preview(args: argparse.Namespace) -> int:
     from topobench.datasets.synthetic.preview import preview
     from topobench.harness.config import parse_sets
@@ -418,6 +448,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--kind", help="with clear: only this kind (descriptors, maps, ...)")
     c.add_argument("--cache-dir")
     c.set_defaults(func=cmd_cache)
+
+    dsp = sub.add_parser("datasets", help="dataset tools")
+    dsub = dsp.add_subparsers(dest="datasets_command", metavar="ACTION", parser_class=_Parser, required=True)
+    dc = dsub.add_parser("check", help="validate a dataset's layout and print per-sequence counts and problems")
+    dc.add_argument("--dataset", required=True)
+    dc.add_argument("--data-root", help="where the dataset lies (else $TOPOBENCH_DATA_<NAME>)")
+    dc.add_argument("--set", action="append", metavar="KEY=VALUE", help="dataset.* overrides (e.g. split)")
+    dc.set_defaults(func=cmd_datasets_check)
 
     w = sub.add_parser("world", help="synthetic-world tools")
     wsub = w.add_subparsers(dest="world_command", metavar="ACTION", parser_class=_Parser)

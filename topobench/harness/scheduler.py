@@ -12,7 +12,7 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -194,12 +194,18 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     if fits:
         with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, threads)) as ex:
             list(ex.map(_prepare_fit, fits))
-            for j in [ex.submit(_prepare_descriptors, s, name) for s, name in seqs]:
+            jobs = {ex.submit(_prepare_descriptors, s, name): f"{s.descriptor} {name}" for s, name in seqs}
+            for k, j in enumerate(as_completed(jobs), 1):
                 j.result()
+                line(f"  shared stage: descriptors of {jobs[j]} ready ({k}/{len(jobs)}, "
+                     f"{time.perf_counter() - t0:.0f} s)")
             # deployable maps, once per (method, descriptor, FF3D, dataset, config), in parallel
-            for j in [ex.submit(_prepare_map, s, str(out_dir)) for s in maps]:
+            jobs = {ex.submit(_prepare_map, s, str(out_dir)): f"{s.method} / {s.descriptor} / {s.ff3d or '-'}"
+                    for s in maps}
+            for k, j in enumerate(as_completed(jobs), 1):
                 try:
                     j.result()
+                    line(f"  shared stage: map of {jobs[j]} ready ({k}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)")
                 except Exception as exc:  # noqa: BLE001 - the run itself will fail with its own log
                     line(f"  map stage failed ({type(exc).__name__}: {exc}); its runs will report it")
         line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")

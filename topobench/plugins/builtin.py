@@ -53,4 +53,13 @@ def _datasets(registry: Registry) -> None:
                          description="embedded rendered streets (4Seasons/RobotCar-like), generated on first use")
 
 
-_REGISTRARS = [_descriptors, _ff3d, _methods, _datasets]
+def _real_datasets(registry: Registry) -> None:
+    cold = "topobench.datasets.cold:ColdDataset"
+    registry.add_dataset("cold", cold, description="COLD-Freiburg (native layout; --data-root or TOPOBENCH_DATA_COLD): "
+                         "map Seq1+Seq2 cloudy1-3, queries Seq1/Seq2 night1, Seq1 sunny1")
+    registry.add_dataset("cold-aliasing", cold, conf={"split": "aliasing"},
+                         description="COLD perceptual-aliasing split (sec:experiments:pa): map Seq2 cloudy2, "
+                         "query Seq2 cloudy1")
+
+
+_REGISTRARS = [_descriptors, _ff3d, _methods, _datasets, _real_datasets]

@@ -1,0 +1,86 @@
+"""Shared pieces of the real-dataset adapters (``reference/datasets.md`` §0): data roots, planar-pose
+interpolation at image times, odometry increments, and explicit reporting of skipped data."""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from topobench.geometry import se2
+from topobench.harness.errors import UserError
+
+__all__ = ["data_root", "interpolate_poses", "odometry_increments", "Problems", "DatasetFormatError"]
+
+
+class DatasetFormatError(UserError):
+    """A dataset file that cannot be read as its native format (names the file and line)."""
+
+
+def data_root(name: str, configured: str | os.PathLike[str] | None, hint: str) -> Path:
+    """The dataset's root: ``dataset.data_root`` (``--data-root``), else ``$TOPOBENCH_DATA_<NAME>``; a clear
+    error naming both, and where to obtain the data (``hint``), when neither points at a directory."""
+    env = f"TOPOBENCH_DATA_{name.upper().replace('-', '_')}"
+    root = configured or os.environ.get(env)
+    if not root:
+        raise UserError(f"dataset {name!r}: no data root; pass --data-root DIR or set {env}. {hint}")
+    path = Path(root).expanduser()
+    if not path.is_dir():
+        raise UserError(f"dataset {name!r}: data root {path} is not a directory. {hint}")
+    return path
+
+
+@dataclass
+class Problems:
+    """Per-sequence counts of skipped data; printed once, never dropped silently."""
+
+    sequence: str
+    counts: dict[str, int] = field(default_factory=dict)
+    examples: dict[str, str] = field(default_factory=dict)
+
+    def add(self, what: str, example: str = "", n: int = 1) -> None:
+        self.counts[what] = self.counts.get(what, 0) + n
+        if example and what not in self.examples:
+            self.examples[what] = example
+
+    def lines(self) -> list[str]:
+        return [f"{self.sequence}: skipped {n} {what}" + (f" (e.g. {self.examples[what]})" if what in self.examples
+                                                          else "") for what, n in self.counts.items()]
+
+    def report(self, stream=None) -> None:
+        for line in self.lines():
+            print(f"warning: {line}", file=stream or sys.stderr)
+
+
+def interpolate_poses(t_src: NDArray[np.float64], poses: NDArray[np.float64], t: NDArray[np.float64],
+                      max_gap: float = np.inf) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Planar poses at times ``t``: linear in x, y and angle-aware in yaw (``θ_a + f·wrap(θ_b − θ_a)``)
+    between the bracketing samples of strictly increasing ``t_src``. Returns the poses and a mask of the
+    times that are covered (inside the samples' span, bracket not wider than ``max_gap`` seconds)."""
+    t_src, t = np.asarray(t_src, np.float64), np.asarray(t, np.float64)
+    poses = np.asarray(poses, np.float64)
+    j = np.searchsorted(t_src, t, side="right")
+    ok = (j > 0) & (j < len(t_src)) | ((j == len(t_src)) & (len(t_src) > 0) & (t == t_src[-1]))
+    j = np.clip(j, 1, max(len(t_src) - 1, 1))
+    a, b = j - 1, j
+    span = t_src[b] - t_src[a] if len(t_src) > 1 else np.zeros_like(t)
+    ok &= span <= max_gap
+    f = np.where(span > 0, (t - t_src[a]) / np.where(span > 0, span, 1.0), 0.0)
+    f = np.clip(f, 0.0, 1.0)
+    out = np.empty((len(t), 3))
+    out[:, :2] = poses[a, :2] + f[:, None] * (poses[b, :2] - poses[a, :2])
+    out[:, 2] = se2.wrap(poses[a, 2] + f * se2.wrap(poses[b, 2] - poses[a, 2]))
+    return out, ok
+
+
+def odometry_increments(poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Pose ``k`` in the frame of pose ``k−1`` (``§0``: dx, dy in the body frame, wrapped dθ); identity first."""
+    poses = np.asarray(poses, np.float64)
+    out = np.zeros_like(poses)
+    if len(poses) > 1:
+        out[1:] = se2.between(poses[:-1], poses[1:])
+    return out
