@@ -77,3 +77,99 @@ def write_cold(root: Path, n: int = 12) -> dict[str, tuple[np.ndarray, np.ndarra
            "seq1_night1": write_cold_sequence(root, "seq1_night1", n, t0=1152889564.947042, start=(0.2, 0.0, 0.0),
                                               negative_zero=True)}
     return out
+
+
+# ------------------------------------------------------------------------------------------- 4Seasons
+TRANSFORMATIONS = """# transform_S_AS: translation vector, rotation quaternion
+0.000000,0.000000,0.000000,0.000590,-0.005845,0.005162,0.999969
+
+# TS_cam_imu: translation vector, rotation quaternion
+0.175412,0.003689,-0.058106,-0.007202,0.708623,-0.705546,-0.002350
+
+# transform_w_gpsw: translation vector, rotation quaternion
+0.321948,-0.029350,0.156487,-0.000720,-0.000459,0.125142,0.992138
+
+# transform_gps_imu: translation vector, rotation quaternion
+0.000000,0.000000,0.000000,0.000000,0.000000,0.000000,1.000000
+
+# transform_e_gpsw: translation vector, rotation quaternion
+4172814.292643,857504.007380,4731704.606937,0.225469,0.276513,0.724007,0.590354
+
+# GNSS scale
+0.969397
+"""
+
+_R0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # camera (x right, y down, z fwd) → ENU at yaw 0
+
+
+def _rt(q_or_R):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(q_or_R).as_quat() if np.ndim(q_or_R) == 2 else Rotation.from_quat(q_or_R).as_matrix()
+
+
+def _parse_T(line: str) -> np.ndarray:
+    v = [float(x) for x in line.split(",")]
+    T = np.eye(4)
+    T[:3, :3] = _rt(v[3:7])
+    T[:3, 3] = v[:3]
+    return T
+
+
+def write_4seasons_recording(root: Path, date: str, n: int = 9, keyframe_every: int = 2, scale: float = 0.8,
+                             t0_ns: int = 1585225976123456000, start=(10.0, -4.0, 3.0)) -> tuple[list[int], np.ndarray]:
+    """``<root>/recording_<date>/`` in the native 4Seasons format; camera level (no pitch/roll), driving a
+    left curve through ±π. Returns the keyframe ids and their ENU ground-truth planar poses."""
+    rec = root / f"recording_{date}"
+    cam = rec / "undistorted_images" / "cam0"
+    cam.mkdir(parents=True)
+    (rec / "Transformations.txt").write_text(TRANSFORMATIONS)
+    blocks = dict(zip(TRANSFORMATIONS.split("\n")[0::3], TRANSFORMATIONS.split("\n")[1::3], strict=False))
+    T_S_AS = _parse_T(blocks["# transform_S_AS: translation vector, rotation quaternion"])
+    T_w_gpsw = _parse_T(blocks["# transform_w_gpsw: translation vector, rotation quaternion"])
+    ns = [t0_ns + 256 * (130208 * k + 7) for k in range(n)]  # ≈ 33 ms apart, multiples of 256
+    poses = np.zeros((n, 3))
+    poses[0] = start
+    for k in range(1, n):
+        poses[k] = se2.compose(poses[k - 1], [1.2, 0.0, 0.05])
+    poses[:, 2] = se2.wrap(poses[:, 2])
+    G = np.eye(4)  # the VIO world: another rigid frame, in VIO units (metric / scale)
+    G[:3, :3] = _rt(np.array([0.1, -0.2, 0.3, 0.927]) / np.linalg.norm([0.1, -0.2, 0.3, 0.927]))
+    G[:3, 3] = [5.0, 1.0, -2.0]
+    times, gnss, vio = [], ["# timestamp, t_x, t_y, t_z, q_x, q_y, q_z, q_w, scale, fusion_quality, v3"], []
+    kf = []
+    for k in range(n):
+        c, s = np.cos(poses[k, 2]), np.sin(poses[k, 2])
+        T_enu = np.eye(4)
+        T_enu[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]) @ _R0
+        T_enu[:3, 3] = [poses[k, 0], poses[k, 1], 0.3]
+        sec = ns[k] / 1e9
+        times.append(f"{ns[k]} {sec:.6f} 4.812")
+        img = np.full((40, 80), 30 + 20 * k, np.uint8)
+        cv2.imwrite(str(cam / f"{ns[k]}.png"), img)
+        Tv = G @ T_enu
+        Tv[:3, 3] = (G[:3, :3] @ T_enu[:3, 3]) / scale + G[:3, 3]
+        q = _rt(Tv[:3, :3])
+        vio.append(f"{sec:.9f} " + " ".join(f"{v:.9f}" for v in Tv[:3, 3]) + " " + " ".join(f"{v:.12f}" for v in q))
+        if k % keyframe_every == 0:
+            T_as = np.linalg.inv(T_S_AS) @ T_w_gpsw @ T_enu       # metric camera-to-AS pose
+            t = T_as[:3, 3] / scale                                # GNSSPoses stores t with its per-pose scale
+            q = _rt(T_as[:3, :3])
+            gnss.append(f"{ns[k]},{t[0]:.9f},{t[1]:.9f},{t[2]:.9f},{q[0]:.12f},{q[1]:.12f},{q[2]:.12f},{q[3]:.12f},"
+                        f"{scale:.6f},2,0")
+            kf.append(k)
+    (rec / "times.txt").write_text("\n".join(times) + "\n")
+    (rec / "GNSSPoses.txt").write_text("\n".join(gnss) + "\n")
+    (rec / "result.txt").write_text("\n".join(vio) + "\n")
+    return [ns[k] for k in kf], poses[kf]
+
+
+def write_4seasons(root: Path) -> dict[str, tuple[list[int], np.ndarray]]:
+    calib = root / "calibration"
+    calib.mkdir(parents=True)
+    (calib / "undistorted_calib_0.txt").write_text("Pinhole 50.1 50.1 42.2 16.8 0.0 0.0 0.0 0.0\n80 40\ncrop\n80 40\n")
+    (calib / "undistorted_calib_stereo.txt").write_text(
+        "1 0 0 -0.3\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+    return {"2020-03-26_13-32-55": write_4seasons_recording(root, "2020-03-26_13-32-55"),
+            "2020-10-07_14-53-52": write_4seasons_recording(root, "2020-10-07_14-53-52", t0_ns=1602074877621449728,
+                                                            start=(12.0, -3.0, 2.8), scale=1.1)}

@@ -60,6 +60,9 @@ def _real_datasets(registry: Registry) -> None:
     registry.add_dataset("cold-aliasing", cold, conf={"split": "aliasing"},
                          description="COLD perceptual-aliasing split (sec:experiments:pa): map Seq2 cloudy2, "
                          "query Seq2 cloudy1")
+    registry.add_dataset("4seasons", "topobench.datasets.fourseasons:FourSeasonsDataset",
+                         description="4Seasons Neighborhood (native layout; TOPOBENCH_DATA_4SEASONS): map 1, 2, 6, "
+                         "queries 3, 4, 7; keyframe GT in ENU, VIO odometry")
 
 
 _REGISTRARS = [_descriptors, _ff3d, _methods, _datasets, _real_datasets]

@@ -1,0 +1,292 @@
+"""Dataset ``4seasons``: 4Seasons (Wenzel et al. 2020) Neighborhood recordings in their native layout
+(``reference/datasets.md`` §2).
+
+Per recording ``recording_<date>/``: ``times.txt`` (ns frame id, seconds, exposure), ``GNSSPoses.txt``
+(comma separated, one ``#`` header line; ``frame_id, t, q (x, y, z, w), scale, fusion_quality[, v3]``:
+globally consistent camera-to-world poses of the cam0 keyframes, in the SLAM frame ``AS``),
+``Transformations.txt`` (named blocks), ``result.txt`` (VIO camera-to-world pose of every frame, seconds)
+and ``undistorted_images/cam0/<ns>.png``. Calibration: ``undistorted_calib_0.txt`` in ``<root>/calibration``,
+``<root>/calibration/calibration`` or ``<recording>/Calibration``.
+
+Ground truth (exact, keyframes only — the images with a GNSSPoses row): ``p_ENU = T_w_gpsw⁻¹ · T_S_AS · (s·t)``,
+``R_ENU_cam = R(T_w_gpsw⁻¹) R(T_S_AS) R(q)``, yaw = heading of the optical axis, CCW from East; recordings
+are put in one ENU plane through ECEF (``transform_e_gpsw``) at the first map recording's origin. Odometry:
+the VIO relative pose of consecutive keyframes, translation × the previous keyframe's scale, projected to the
+plane (``dx = t_z``, ``dy = −t_x``, ``dθ = atan2(−R[0,2], R[2,2])``). Nanosecond ids are kept as integers
+(``Sequence.frame_ids``); ``GNSS scale`` is not applied (official README).
+
+Recordings are numbered as the Neighborhood recordings *with reference poses*, in time order (the withheld
+challenge query 2021-05-10_18-26-26 has none); the paper's map = 1, 2, 6, queries = 3, 4, 7. That numbering
+is our reading of the paper ([inferred]): the recording lists are config keys (``map_recordings``,
+``query_recordings``: numbers or folder dates).
+"""
+
+from __future__ import annotations
+
+import re
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from topobench.datasets.common import DatasetFormatError, Problems, data_root
+from topobench.harness.errors import UserError
+from topobench.harness.specs import Dataset, Frame, Sequence
+
+__all__ = ["FourSeasonsDataset", "RECORDINGS", "read_transformations", "read_gnss_poses", "read_times",
+           "read_vio", "read_calibration", "planar_from_camera", "planar_step"]
+
+RECORDINGS = ["2020-03-26_13-32-55", "2020-10-07_14-47-51", "2020-10-07_14-53-52", "2020-12-22_11-54-24",
+              "2021-02-25_13-25-15", "2021-05-10_18-02-12", "2021-05-10_18-32-32"]
+HINT = ("4Seasons comes from https://www.4seasons-dataset.com/ (per Neighborhood recording: reference_poses, "
+        "stereo_images_undistorted and imu_gnss zips, plus calibration.zip), extracted as "
+        "<root>/recording_<date>/ and <root>/calibration/")
+
+
+def _quat_to_R(q: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(q, float)).as_matrix()  # (x, y, z, w): w last, as 4Seasons stores it
+
+
+def _T(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = _quat_to_R(q)
+    T[:3, 3] = t
+    return T
+
+
+def _floats(path: Path, n: int, text: str, sep: str | None, count: int) -> list[float]:
+    parts = [p for p in (text.split(sep) if sep else text.split()) if p.strip() != ""]
+    if len(parts) < count:
+        raise DatasetFormatError(f"{path}:{n}: expected at least {count} values, got {len(parts)}")
+    try:
+        return [float(p) for p in parts]
+    except ValueError:
+        raise DatasetFormatError(f"{path}:{n}: non-numeric field in {text.strip()[:80]!r}") from None
+
+
+def read_transformations(path: Path) -> dict[str, np.ndarray]:
+    """``Transformations.txt``: ``# <name>: ...`` blocks each followed by ``t_x,t_y,t_z,q_x,q_y,q_z,q_w`` (4×4
+    matrices), and ``# GNSS scale`` followed by one float. Parsed by block name; blank lines optional."""
+    out: dict[str, np.ndarray] = {}
+    name = None
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            name = s[1:].split(":")[0].strip()
+            continue
+        if name is None:
+            raise DatasetFormatError(f"{path}:{n}: values before any '# <name>' block header")
+        vals = _floats(path, n, s, ",", 1)
+        if name == "GNSS scale":
+            out[name] = np.array(vals[0])
+        else:
+            if len(vals) != 7:
+                raise DatasetFormatError(f"{path}:{n}: block {name!r} needs 7 values (t, q x y z w), got {len(vals)}")
+            out[name] = _T(vals[:3], vals[3:])
+        name = None
+    for need in ("transform_S_AS", "transform_w_gpsw", "transform_e_gpsw"):
+        if need not in out:
+            raise DatasetFormatError(f"{path}: no '# {need}' block")
+    return out
+
+
+def read_gnss_poses(path: Path) -> dict[int, tuple[np.ndarray, float]]:
+    """``GNSSPoses.txt`` → {ns frame id: (camera-to-AS 4×4, scale)}; one ``#`` header line, comma separated,
+    9 to 11 columns."""
+    out: dict[int, tuple[np.ndarray, float]] = {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.split(",")
+        if not 9 <= len(parts) <= 11:
+            raise DatasetFormatError(f"{path}:{n}: expected 9–11 comma-separated columns, got {len(parts)}")
+        try:
+            fid = int(parts[0])
+        except ValueError:
+            raise DatasetFormatError(f"{path}:{n}: frame id {parts[0]!r} is not an integer (ns)") from None
+        v = _floats(path, n, ",".join(parts[1:9]), ",", 8)
+        if fid in out:
+            raise DatasetFormatError(f"{path}:{n}: duplicated frame id {fid}")
+        out[fid] = (_T(v[:3], v[3:7]), v[7])
+    return out
+
+
+def read_times(path: Path) -> list[tuple[int, float]]:
+    """``times.txt`` → [(ns frame id, seconds)], whitespace separated, no header."""
+    out = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) < 2:
+            raise DatasetFormatError(f"{path}:{n}: expected 'frame_id timestamp exposure', got {line.strip()!r}")
+        try:
+            out.append((int(parts[0]), float(parts[1])))
+        except ValueError:
+            raise DatasetFormatError(f"{path}:{n}: malformed line {line.strip()[:80]!r}") from None
+    return out
+
+
+def read_vio(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``result.txt`` → (seconds (N,), camera-to-VIO-world 4×4 (N, 4, 4)), 8 whitespace-separated columns."""
+    ts, Ts = [], []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        v = _floats(path, n, line, None, 8)
+        ts.append(v[0])
+        Ts.append(_T(v[1:4], v[4:8]))
+    return np.array(ts), np.array(Ts).reshape(-1, 4, 4)
+
+
+def read_calibration(path: Path) -> tuple[np.ndarray, tuple[int, int]]:
+    """``undistorted_calib_0.txt`` (DSO style): ``Pinhole fx fy cx cy k1..k4`` / ``w h`` / mode / ``w h`` →
+    (K, output size)."""
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    if len(lines) < 4:
+        raise DatasetFormatError(f"{path}: expected 4 lines (model, input size, mode, output size), got {len(lines)}")
+    head = lines[0].split()
+    if head[0] != "Pinhole":
+        raise DatasetFormatError(f"{path}:1: expected a 'Pinhole' undistorted camera, got {head[0]!r}")
+    fx, fy, cx, cy = _floats(path, 1, " ".join(head[1:5]), None, 4)
+    w, h = (int(v) for v in _floats(path, 4, lines[3], None, 2)[:2])
+    return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]), (w, h)
+
+
+def planar_from_camera(T_enu_cam: np.ndarray) -> np.ndarray:
+    """(x = East, y = North, yaw = heading of the optical axis CCW from East) of camera-to-ENU poses (…, 4, 4)."""
+    T = np.asarray(T_enu_cam)
+    return np.stack([T[..., 0, 3], T[..., 1, 3], np.arctan2(T[..., 1, 2], T[..., 0, 2])], axis=-1)
+
+
+def planar_step(T_prev: np.ndarray, T_next: np.ndarray, scale: float) -> np.ndarray:
+    """Planar odometry step between two camera-to-world poses (camera x right, y down, z forward): the
+    relative pose, translation × ``scale``, as (forward = t_z, left = −t_x, CCW yaw about −y)."""
+    rel = np.linalg.inv(T_prev) @ T_next
+    t = rel[:3, 3] * scale
+    return np.array([t[2], -t[0], np.arctan2(-rel[0, 2], rel[2, 2])])
+
+
+class FourSeasonsDataset(Dataset):
+    """4Seasons Neighborhood in its native layout (see the module docstring)."""
+
+    name = "4seasons"
+    tolerances = (5.0, 10.0)
+    motion_noise = (0.25, 0.10, 0.015)
+    default_conf: dict[str, Any] = {"data_root": None, "map_recordings": "1,2,6", "query_recordings": "3,4,7",
+                                    "vio_tolerance_ms": 2.0}
+
+    def __init__(self, data_root: str | None = None, map_recordings: str = "1,2,6", query_recordings: str = "3,4,7",
+                 vio_tolerance_ms: float = 2.0) -> None:
+        self._root_conf = data_root
+        self.map_names = [self._recording(r) for r in str(map_recordings).split(",") if r.strip()]
+        self.query_names = [self._recording(r) for r in str(query_recordings).split(",") if r.strip()]
+        self.vio_tol = float(vio_tolerance_ms) * 1e-3
+        self.problems: dict[str, Problems] = {}
+
+    @staticmethod
+    def _recording(ref: str) -> str:
+        ref = ref.strip().removeprefix("recording_")
+        if ref.isdigit():
+            k = int(ref)
+            if not 1 <= k <= len(RECORDINGS):
+                raise UserError(f"4seasons: recording number {k} out of 1..{len(RECORDINGS)} ({', '.join(RECORDINGS)})")
+            return RECORDINGS[k - 1]
+        if not re.fullmatch(r"\d{4}-\d{2}-\d{2}_\d{2}-\d{2}-\d{2}", ref):
+            raise UserError(f"4seasons: {ref!r} is neither a recording number nor a date like 2020-03-26_13-32-55")
+        return ref
+
+    @cached_property
+    def root(self) -> Path:
+        return data_root(self.name, self._root_conf, HINT)
+
+    def _calibration(self, rec: Path) -> Path:
+        for c in (self.root / "calibration", self.root / "calibration" / "calibration", rec / "Calibration"):
+            if (c / "undistorted_calib_0.txt").exists():
+                return c / "undistorted_calib_0.txt"
+        raise UserError(f"4seasons: no undistorted_calib_0.txt in {self.root / 'calibration'}, "
+                        f"{self.root / 'calibration' / 'calibration'} or {rec / 'Calibration'}. {HINT}")
+
+    @cached_property
+    def _frames_enu(self) -> Path:
+        return self.root / f"recording_{self.map_names[0]}" / "Transformations.txt"
+
+    @cached_property
+    def _T_ref_e(self) -> np.ndarray:
+        """ECEF → the common ENU (the first map recording's ``transform_e_gpsw``, inverted)."""
+        return np.linalg.inv(read_transformations(self._frames_enu)["transform_e_gpsw"])
+
+    def load_sequence(self, date: str) -> Sequence:
+        rec = self.root / f"recording_{date}"
+        probs = Problems(date)
+        if not rec.is_dir():
+            found = sorted(p.name for p in self.root.glob("recording_*"))
+            raise UserError(f"4seasons: no folder recording_{date} under {self.root}; found "
+                            f"{', '.join(found) or 'no recordings'}. {HINT}")
+        files = {n: rec / n for n in ("times.txt", "GNSSPoses.txt", "Transformations.txt", "result.txt")}
+        for n, f in files.items():
+            if not f.exists():
+                raise UserError(f"4seasons: recording_{date} lacks {n} (looked in {rec}). {HINT}")
+        K, _ = read_calibration(self._calibration(rec))
+        tr = read_transformations(files["Transformations.txt"])
+        gnss = read_gnss_poses(files["GNSSPoses.txt"])
+        times = dict(read_times(files["times.txt"]))
+        vio_t, vio_T = read_vio(files["result.txt"])
+        to_enu = self._T_ref_e @ tr["transform_e_gpsw"] @ np.linalg.inv(tr["transform_w_gpsw"]) @ tr["transform_S_AS"]
+        kf = sorted(gnss)
+        cam = rec / "undistorted_images" / "cam0"
+        rows = []
+        for fid in kf:
+            T_as_cam, s = gnss[fid]
+            if fid not in times:
+                probs.add("keyframes missing from times.txt", str(fid))
+                continue
+            img = cam / f"{fid}.png"
+            if not img.exists():
+                probs.add("keyframes without an undistorted cam0 image", img.name)
+                continue
+            T = T_as_cam.copy()
+            T[:3, 3] *= s                                              # the per-pose Sim(3) scale
+            T_enu = to_enu @ T
+            T_enu[:3, :3] /= np.cbrt(np.linalg.det(T_enu[:3, :3]))      # rotation part only (no scale enters)
+            pose = planar_from_camera(T_enu)
+            if not np.all(np.isfinite(pose)):
+                probs.add("keyframes with NaN poses", str(fid))
+                continue
+            j = int(np.argmin(np.abs(vio_t - times[fid]))) if len(vio_t) else -1
+            if j < 0 or abs(vio_t[j] - times[fid]) > self.vio_tol:
+                probs.add(f"keyframes without a VIO pose within {self.vio_tol * 1e3:g} ms", str(fid))
+                continue
+            rows.append((fid, times[fid], img, pose, vio_T[j], s))
+        if not rows:
+            raise UserError(f"4seasons: recording_{date}: no usable keyframe (GNSSPoses row + image + VIO pose)")
+        frames = []
+        for k, (_fid, t, img, pose, Tv, _s) in enumerate(rows):
+            odo = np.zeros(3) if k == 0 else planar_step(rows[k - 1][4], Tv, rows[k - 1][5])
+            frames.append(Frame(k, t, img, pose, odo))
+        seq = Sequence(date, frames, K, condition=date)
+        seq.frame_ids = [r[0] for r in rows]  # type: ignore[attr-defined]  # 19-digit ns, kept as int
+        self.problems[date] = probs
+        probs.report()
+        return seq
+
+    @cached_property
+    def _sequences(self) -> dict[str, Sequence]:
+        return {n: self.load_sequence(n) for n in dict.fromkeys(self.map_names + self.query_names)}
+
+    def map_sequences(self) -> list[Sequence]:
+        return [self._sequences[n] for n in self.map_names]
+
+    def query_sequences(self) -> list[Sequence]:
+        return [self._sequences[n] for n in self.query_names]
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        return {"name": self.name, "root": str(self.root), "map": self.map_names, "query": self.query_names,
+                "vio_tol": self.vio_tol}
