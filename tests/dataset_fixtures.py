@@ -173,3 +173,108 @@ def write_4seasons(root: Path) -> dict[str, tuple[list[int], np.ndarray]]:
     return {"2020-03-26_13-32-55": write_4seasons_recording(root, "2020-03-26_13-32-55"),
             "2020-10-07_14-53-52": write_4seasons_recording(root, "2020-10-07_14-53-52", t0_ns=1602074877621449728,
                                                             start=(12.0, -3.0, 2.8), scale=1.1)}
+
+
+# ------------------------------------------------------------------------------------------- RobotCar
+CAMERA_MODEL = """964.828979 964.828979 643.788025 484.407990
+0.000000 -0.000000 1.000000 0.000000
+1.000000 0.000000 -0.000000 0.000000
+0.000000 1.000000 0.000000 0.000000
+0.000000 0.000000 0.000000 1.000000
+"""
+INS_EXTRINSICS = "-1.7132 0.1181 1.1948 -0.0125 0.0400 0.0050\n"
+INS_HEADER = ("timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,velocity_north,"
+              "velocity_east,velocity_down,roll,pitch,yaw")
+RTK_HEADER = ("timestamp,latitude,longitude,altitude,northing,easting,down,utm_zone,velocity_north,velocity_east,"
+              "velocity_down,roll,pitch,yaw")
+BAYER_RGB = (200, 100, 50)
+
+
+def gbrg_mosaic(rgb, h=6, w=8) -> np.ndarray:
+    """A raw GBRG Bayer image of one colour: rows G B G B … / R G R G …"""
+    r, g, b = rgb
+    m = np.zeros((h, w), np.uint8)
+    m[0::2, 0::2], m[0::2, 1::2], m[1::2, 0::2], m[1::2, 1::2] = g, b, r, g
+    return m
+
+
+def write_robotcar_sdk(root: Path, w: int = 8, h: int = 6) -> None:
+    (root / "models").mkdir(parents=True, exist_ok=True)
+    (root / "extrinsics").mkdir(exist_ok=True)
+    (root / "models" / "stereo_narrow_left.txt").write_text(CAMERA_MODEL)
+    u, v = np.meshgrid(np.arange(w, dtype="<f8"), np.arange(h, dtype="<f8"))
+    lut = root / "models" / "stereo_narrow_left_distortion_lut.bin"
+    np.concatenate([u.ravel(), v.ravel()]).astype("<f8").tofile(lut)
+    (root / "extrinsics" / "ins.txt").write_text(INS_EXTRINSICS)
+
+
+def _ins_from_camera(enu: np.ndarray) -> np.ndarray:
+    """INS (north, east, yaw_NED) whose camera (through extrinsics/ins.txt) has the ENU pose ``enu``."""
+    from topobench.datasets.robotcar import _se3
+
+    T_ins_cam = np.linalg.inv(_se3(*[float(v) for v in INS_EXTRINSICS.split()]))
+    arm, dyaw = T_ins_cam[:2, 3], np.arctan2(T_ins_cam[1, 0], T_ins_cam[0, 0])
+    yaw_cam_ned = np.pi / 2 - enu[:, 2]
+    psi = yaw_cam_ned - dyaw
+    c, s = np.cos(psi), np.sin(psi)
+    north = enu[:, 1] - (c * arm[0] - s * arm[1])
+    east = enu[:, 0] - (s * arm[0] + c * arm[1])
+    return np.stack([north, east, se2.wrap(psi)], axis=1)
+
+
+def write_robotcar_traversal(root: Path, date: str, n: int = 25, *, t0: int = 1425382296510478, rtk: bool = True,
+                             start=(620000.0, 5735900.0, np.pi / 2), step: float = 2.0, turn: float = 0.03,
+                             missing_png: bool = True, ins_too: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """``<root>/<date>/`` (stereo.timestamps, stereo/centre/*.png Bayer GBRG, vo/vo.csv, gps/ins.csv) and
+    ``<root>/rtk/<date>/rtk.csv`` (yaw with the 3π/2 offset users report). Noise-free: VO = the camera motion.
+    Returns the image timestamps (µs) that have a PNG and their ENU camera poses."""
+    folder = root / date
+    (folder / "stereo" / "centre").mkdir(parents=True)
+    (folder / "vo").mkdir()
+    (folder / "gps").mkdir()
+    ts = t0 + 62500 * np.arange(n, dtype=np.int64)                     # 16 Hz
+    enu = np.zeros((n, 3))
+    enu[0] = start
+    for k in range(1, n):
+        enu[k] = se2.compose(enu[k - 1], [step, 0.0, turn])
+    enu[:, 2] = se2.wrap(enu[:, 2])
+    (folder / "stereo.timestamps").write_text("".join(f"{t} 1\n" for t in ts))
+    png = cv2.imencode(".png", gbrg_mosaic(BAYER_RGB))[1].tobytes()
+    have = np.ones(n, bool)
+    if missing_png:
+        have[n // 2] = False
+    for t, h in zip(ts, have, strict=True):
+        if h:
+            (folder / "stereo" / "centre" / f"{t}.png").write_bytes(png)
+    # VO: one row per stereo frame, the camera step in FRD (x forward, y right, yaw clockwise)
+    rows = ["source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw"]
+    for k in range(1, n):
+        d = se2.between(enu[k - 1], enu[k])
+        rows.append(f"{ts[k]},{ts[k - 1]},{d[0]:.9f},{-d[1]:.9f},0.0,0.0,0.0,{-d[2]:.12f}")
+    (folder / "vo" / "vo.csv").write_text("\n".join(rows) + "\n")
+    # INS/RTK rows at the image times and half-way (linear), so interpolation at image times is exact
+    ins = _ins_from_camera(enu)
+    t_rows, p_rows = [], []
+    for k in range(n):
+        t_rows.append(int(ts[k]))
+        p_rows.append(ins[k])
+        if k + 1 < n:
+            mid = ins[k].copy()
+            mid[:2] = 0.5 * (ins[k, :2] + ins[k + 1, :2])
+            mid[2] = se2.wrap(ins[k, 2] + 0.5 * se2.wrap(ins[k + 1, 2] - ins[k, 2]))
+            t_rows.append(int(ts[k] + 31250))
+            p_rows.append(mid)
+    speed = step * 16
+    lines_ins, lines_rtk = [INS_HEADER], [RTK_HEADER]
+    for t, (north, east, yaw) in zip(t_rows, p_rows, strict=True):
+        vn, ve = speed * np.cos(yaw), speed * np.sin(yaw)
+        lines_ins.append(f"{t},INS_SOLUTION_GOOD,51.76,-1.26,112.3,{north:.9f},{east:.9f},-112.3,30U,{vn:.6f},"
+                         f"{ve:.6f},0.0,0.0,0.0,{yaw:.12f}")
+        lines_rtk.append(f"{t},51.76,-1.26,110.9,{north:.9f},{east:.9f},-110.9,30U,{vn:.6f},{ve:.6f},0.0,0.0,0.0,"
+                         f"{se2.wrap(yaw - 1.5 * np.pi):.12f}")
+    if ins_too:
+        (folder / "gps" / "ins.csv").write_text("\n".join(lines_ins) + "\n")
+    if rtk:
+        (root / "rtk" / date).mkdir(parents=True)
+        (root / "rtk" / date / "rtk.csv").write_text("\n".join(lines_rtk) + "\n")
+    return ts[have], enu[have]

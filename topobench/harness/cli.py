@@ -328,6 +328,8 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
             rows.append((s.name, role, len(s), f"{span:.2f}", f"{length:.2f}"))
     print(f"{ds.name}: tolerances ({ds.tolerances[0]:g} m, {ds.tolerances[1]:g}°), query stride {ds.query_stride}")
     print(tabulate(rows, headers=["sequence", "role", "frames", "time span [s]", "trajectory [m]"]))
+    for note in getattr(ds, "notes", []):
+        print(f"note: {note}")
     problems = [line for p in getattr(ds, "problems", {}).values() for line in p.lines()]
     print("problems: " + ("none" if not problems else f"{len(problems)}"))
     for line in problems:

@@ -65,12 +65,19 @@ def image_hash(path: Path) -> str:
     return h
 
 
+def frame_keys(seq: Sequence) -> list[str]:
+    """Content keys of a sequence's images: the files' hashes, plus the sequence's ``image_transform`` (how
+    ``load_image`` turns a file into pixels, e.g. RobotCar's demosaicing + undistortion LUT) when it has one."""
+    keys = [image_hash(f.image_path) for f in seq.frames]
+    transform = getattr(seq, "image_transform", "")
+    return [f"{k}|{transform}" for k in keys] if transform else keys
+
+
 def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, batch: int = 32,
                         progress: Progress | None = None) -> np.ndarray:
     """Descriptors of every frame of ``seq`` (rows in frame order), cached by descriptor fingerprint and
     the content of the images."""
-    hashes = [image_hash(f.image_path) for f in seq.frames]
-    key = key_of("descriptors", descriptor.fingerprint, hashes)
+    key = key_of("descriptors", descriptor.fingerprint, frame_keys(seq))
 
     def compute() -> dict[str, np.ndarray]:
         out = np.zeros((len(seq.frames), descriptor.dim), np.float32)
@@ -89,7 +96,7 @@ def fit_descriptor(descriptor: Descriptor, map_seqs: list[Sequence], cache: Cach
     """Fit a data-dependent descriptor (e.g. the VLAD vocabulary) on the map images, cached by content."""
     if not descriptor.needs_fit:
         return
-    hashes = [image_hash(f.image_path) for s in map_seqs for f in s.frames]
+    hashes = [k for s in map_seqs for k in frame_keys(s)]
     key = key_of("descriptor-fit", descriptor.fingerprint, hashes, rng_seed)
     state = cache.get_arrays("descriptor_fit", key)
     if state is None:
@@ -239,7 +246,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
                             dataset=dataset, map_intrinsics=dataset.intrinsics)
     map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
                      ff3d.fingerprint if ff3d is not None else None, dataset.fingerprint,
-                     [image_hash(f.image_path) for s in map_seqs for f in s.frames],
+                     [k for s in map_seqs for k in frame_keys(s)],
                      hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest())
     t0 = time.perf_counter()
     map_dir = cache.get_dir("maps", map_key)

@@ -132,6 +132,9 @@ class Sequence:
     frames: list[Frame]
     intrinsics: NDArray[np.float64] | None = None
     condition: str = ""
+    #: How ``Frame.load_image`` turns the files into pixels when that is not a plain decode (e.g. RobotCar's
+    #: Bayer demosaicing and undistortion LUT); part of every cache key of the images.
+    image_transform: str = ""
 
     def __len__(self) -> int:
         return len(self.frames)

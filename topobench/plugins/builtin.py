@@ -63,6 +63,9 @@ def _real_datasets(registry: Registry) -> None:
     registry.add_dataset("4seasons", "topobench.datasets.fourseasons:FourSeasonsDataset",
                          description="4Seasons Neighborhood (native layout; TOPOBENCH_DATA_4SEASONS): map 1, 2, 6, "
                          "queries 3, 4, 7; keyframe GT in ENU, VIO odometry")
+    registry.add_dataset("robotcar", "topobench.datasets.robotcar:RobotCarDataset",
+                         description="Oxford RobotCar + RTK (native layout; TOPOBENCH_DATA_ROBOTCAR): 2 map, 3 query "
+                         "traversals, common route, every 10th query frame")
 
 
 _REGISTRARS = [_descriptors, _ff3d, _methods, _datasets, _real_datasets]

@@ -1,0 +1,133 @@
+"""The RobotCar adapter on fixtures in its exact native format (tests/dataset_fixtures.py)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.dataset_fixtures import (
+    BAYER_RGB,
+    RTK_HEADER,
+    gbrg_mosaic,
+    write_robotcar_sdk,
+    write_robotcar_traversal,
+)
+from topobench.datasets.robotcar import RobotCarDataset, demosaic_gbrg, read_pose_csv
+from topobench.geometry import se2
+from topobench.harness.errors import UserError
+from topobench.harness.runner import query_stream
+
+A, B = "2015-03-03-11-31-36", "2015-08-12-15-04-18"
+
+
+@pytest.fixture
+def rc(tmp_path):
+    write_robotcar_sdk(tmp_path)
+    a = write_robotcar_traversal(tmp_path, A, n=25)
+    b = write_robotcar_traversal(tmp_path, B, n=25, t0=1439391858000000, rtk=False)  # INS fallback
+    return tmp_path, {A: a, B: b}
+
+
+def _ds(root, **kw):
+    return RobotCarDataset(data_root=str(root), map_sequences=A, query_sequences=B, **kw)
+
+
+def test_bayer_gbrg_comes_out_in_the_right_colours():
+    rgb = demosaic_gbrg(gbrg_mosaic(BAYER_RGB))
+    assert tuple(rgb[2, 3]) == BAYER_RGB
+    # the OpenCV code that looks right is wrong: it returns BGR-ordered data
+    assert tuple(cv2.cvtColor(gbrg_mosaic(BAYER_RGB), cv2.COLOR_BayerGB2RGB)[2, 3]) == BAYER_RGB[::-1]
+
+
+def test_frames_ground_truth_and_the_rtk_yaw_offset(rc):
+    root, truth = rc
+    ds = _ds(root, overlap_radius=0)
+    (m,), (q,) = ds.map_sequences(), ds.query_sequences()
+    ts, enu = truth[A]
+    assert len(m) == 24  # 25 listed, one PNG missing (chunk not downloaded)
+    np.testing.assert_array_equal(m.timestamps_us, ts)
+    assert m.timestamps_us.dtype == np.int64
+    np.testing.assert_allclose(m.poses[:, :2], enu[:, :2], atol=1e-6)     # lever arm undone exactly
+    np.testing.assert_allclose(se2.wrap(m.poses[:, 2] - enu[:, 2]), 0, atol=1e-6)
+    assert any("rtk yaw offset 270°" in n for n in ds.notes)
+    assert any(B in n and "no RTK" in n for n in ds.notes) and any("ins yaw offset 0°" in n for n in ds.notes)
+    np.testing.assert_allclose(q.poses[:, :2], truth[B][1][:, :2], atol=1e-6)
+    img = m.frames[0].load_image()
+    assert img.shape == (6, 8, 3) and tuple(img[2, 3]) == BAYER_RGB     # identity LUT: undistorted = demosaiced
+    assert m.intrinsics[0, 0] == pytest.approx(964.828979) and "lut:" in m.image_transform
+
+
+def test_noise_free_vo_composes_to_the_ground_truth_and_across_the_missing_frame(rc):
+    root, _ = rc
+    (m,) = _ds(root, overlap_radius=0).map_sequences()
+    x = m.frames[0].pose
+    for f in m.frames[1:]:
+        x = se2.compose(x, f.odometry)
+        np.testing.assert_allclose(x[:2], f.pose[:2], atol=1e-5)
+        assert abs(se2.wrap(x[2] - f.pose[2])) < 1e-6
+
+
+def test_every_tenth_query_frame_with_the_skipped_odometry_composed(rc):
+    root, _ = rc
+    ds = _ds(root, overlap_radius=0)
+    q = ds.query_sequences()[0]
+    assert ds.query_stride == 10
+    stream = list(query_stream(q, np.zeros((len(q), 4), np.float32), ds.query_stride))
+    assert [s.index for s in stream] == [0, 10, 20]
+    x = q.frames[0].pose
+    for s in stream[1:]:
+        x = se2.compose(x, s.odometry)
+        np.testing.assert_allclose(x[:2], q.frames[s.index].pose[:2], atol=1e-5)
+
+
+def test_route_restricted_to_the_common_segment(tmp_path):
+    write_robotcar_sdk(tmp_path)
+    write_robotcar_traversal(tmp_path, A, n=40, turn=0.0, missing_png=False)          # 0 … 78 m north
+    _, enu_b = write_robotcar_traversal(tmp_path, B, n=20, turn=0.0, missing_png=False, t0=1439391858000000,
+                                        start=(620000.0, 5735920.0, np.pi / 2))        # 20 … 58 m north
+    ds = _ds(tmp_path, overlap_radius=1.0)
+    (m,), (q,) = ds.map_sequences(), ds.query_sequences()
+    assert len(q) == 20 and len(m) == 20  # A keeps only its frames within 1 m of B's
+    assert m.poses[:, 1].min() == pytest.approx(5735920.0, abs=1e-6) and m.poses[:, 1].max() == pytest.approx(
+        5735958.0, abs=1e-6)
+    assert ds.problems[A].counts["frames outside the route segment common to all traversals"] == 20
+    poly = "619990 5735931; 620010 5735931; 620010 5735949; 619990 5735949"
+    (m2,) = _ds(tmp_path, polygon=poly).map_sequences()
+    assert np.all((m2.poses[:, 1] > 5735931) & (m2.poses[:, 1] < 5735949)) and len(m2) == 9
+    # odometry across dropped frames is composed: the first kept frame's successor still tracks
+    x = m2.frames[0].pose
+    for f in m2.frames[1:]:
+        x = se2.compose(x, f.odometry)
+    np.testing.assert_allclose(x[:2], m2.frames[-1].pose[:2], atol=1e-5)
+    with pytest.raises(UserError, match="at least 3"):
+        _ds(tmp_path, polygon="1 2; 3 4")
+
+
+def test_csv_parsed_by_header_name_and_bad_rows(rc, capsys):
+    root, _ = rc
+    rtk = root / "rtk" / A / "rtk.csv"
+    p = read_pose_csv(rtk)
+    assert p["t"].dtype == np.int64 and len(p["t"]) == 49
+    # extra trailing columns and reordered columns are tolerated: parse by name
+    lines = rtk.read_text().splitlines()
+    cols = RTK_HEADER.split(",")
+    order = [cols.index(c) for c in reversed(cols)]
+    rtk.write_text("\n".join([",".join(reversed(cols)) + ",extra"] +
+                             [",".join(ln.split(",")[i] for i in order) + ",9" for ln in lines[1:]]) + "\n")
+    q = read_pose_csv(rtk)
+    np.testing.assert_array_equal(q["north"], p["north"])
+    lines = rtk.read_text().splitlines()
+    lines[5] = lines[5].replace(lines[5].split(",")[-2], "north?")
+    rtk.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UserError, match=r"rtk.csv:6: malformed row"):
+        read_pose_csv(rtk)
+
+
+def test_missing_pieces_are_named(rc):
+    root, _ = rc
+    with pytest.raises(UserError, match="no traversal folder 2015-07-29-13-09-26 under"):
+        RobotCarDataset(data_root=str(root), map_sequences="2015-07-29-13-09-26", query_sequences=B).map_sequences()
+    (root / "models" / "stereo_narrow_left_distortion_lut.bin").unlink()
+    with pytest.raises(UserError, match="undistort is on but .*lut.bin is missing"):
+        _ds(root).map_sequences()
+    (m,) = _ds(root, undistort=False, overlap_radius=0).map_sequences()
+    assert m.image_transform == "bayer-gbrg"
