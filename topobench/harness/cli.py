@@ -337,6 +337,28 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_perf_compare(args: argparse.Namespace) -> int:
+    from tabulate import tabulate
+
+    from topobench.harness.perf import perf_compare
+
+    res = perf_compare(Path(args.repo), args.base, bench_dir=Path(args.benchmarks) if args.benchmarks else None,
+                       threshold=args.threshold, rounds=args.rounds, min_time=args.min_time, select=args.select,
+                       line=lambda t: print(t, file=sys.stderr))
+    rows = [(k, f"{res.base_ms[k]:.3f}", f"{res.head_ms[k]:.3f}", f"{v:.2f}",
+             "FAIL" if k in res.failed else ("noise (not confirmed)" if k in res.suspects else "ok"))
+            for k, v in sorted(res.ratios.items())]
+    print(tabulate(rows, headers=["benchmark", f"{args.base} [ms]", "head [ms]", "ratio", "verdict"]))
+    for k in res.new:
+        print(f"new (no base measurement): {k}")
+    if res.failed:
+        print(f"latency regression: {len(res.failed)} benchmark(s) slower than {args.threshold:g}× {args.base} "
+              "(confirmed by a rerun)", file=sys.stderr)
+        return 1
+    print(f"no latency regression beyond {args.threshold:g}× against {args.base}")
+    return 0
+
+
 def cmd_world_preview(args: argparse.Namespace) -> int:
     from topobench.datasets.synthetic.preview import preview
     from topobench.harness.config import parse_sets
@@ -450,6 +472,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--kind", help="with clear: only this kind (descriptors, maps, ...)")
     c.add_argument("--cache-dir")
     c.set_defaults(func=cmd_cache)
+
+    pf = sub.add_parser("perf", help="latency tools")
+    pfsub = pf.add_subparsers(dest="perf_command", metavar="ACTION", parser_class=_Parser, required=True)
+    pc = pfsub.add_parser("compare", help="the latency regression gate: this tree vs a git revision",
+                          description="Run the benchmarks against REV (a temporary git worktree) and this working "
+                          "tree, interleaved; fail when a median ratio exceeds the threshold and a rerun confirms it.")
+    pc.add_argument("--base", required=True, metavar="REV", help="git revision to compare against (e.g. HEAD~1)")
+    pc.add_argument("--repo", default=".", help="the repository (default: the current directory)")
+    pc.add_argument("--benchmarks", help="benchmark directory (default: <repo>/benchmarks)")
+    pc.add_argument("--threshold", type=float, default=1.30, help="fail above this head/base median ratio (1.30)")
+    pc.add_argument("--rounds", type=int, default=2, help="interleaved base/head rounds (default 2)")
+    pc.add_argument("--min-time", type=float, default=1e-3, help="seconds per sample, batching fast calls (1e-3)")
+    pc.add_argument("--select", help="pytest -k expression to run a subset")
+    pc.set_defaults(func=cmd_perf_compare)
 
     dsp = sub.add_parser("datasets", help="dataset tools")
     dsub = dsp.add_subparsers(dest="datasets_command", metavar="ACTION", parser_class=_Parser, required=True)
