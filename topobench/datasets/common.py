@@ -14,11 +14,24 @@ from numpy.typing import NDArray
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
 
-__all__ = ["data_root", "interpolate_poses", "odometry_increments", "Problems", "DatasetFormatError"]
+__all__ = ["data_root", "data_status", "interpolate_poses", "odometry_increments", "Problems", "DatasetFormatError"]
 
 
 class DatasetFormatError(UserError):
     """A dataset file that cannot be read as its native format (names the file and line)."""
+
+
+def data_status(name: str):
+    """A registry status probe: "ready" when ``$TOPOBENCH_DATA_<NAME>`` (or a configured root) is a directory."""
+    env = f"TOPOBENCH_DATA_{name.upper().replace('-', '_')}"
+
+    def status(conf: dict) -> str:
+        root = conf.get("data_root") or os.environ.get(env)
+        if not root:
+            return f"needs data: --data-root DIR or {env}"
+        return "ready" if Path(root).expanduser().is_dir() else f"needs data: {root} is not a directory"
+
+    return status
 
 
 def data_root(name: str, configured: str | os.PathLike[str] | None, hint: str) -> Path:

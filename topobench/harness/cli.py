@@ -63,6 +63,14 @@ def _seeds(text: str) -> list[int]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    rc, _ = _run(args)
+    return rc
+
+
+def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), print_table: bool = True
+         ) -> tuple[int, list]:
+    """``bench run``'s body: the grid of ``args`` once per variant (extra ``--set`` values: a sweep), executed;
+    returns (exit code, finished results)."""
     from topobench.harness.cache import Cache
     from topobench.harness.config import PLUGIN_SECTIONS, format_config, parse_sets, resolve
     from topobench.harness.grid import expand_grid, split_list
@@ -86,7 +94,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.show_config:
         res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], datasets[0], "", 0, sets), registry)
         print(format_config(res.core, res.plugin_conf))
-        return 0
+        return 0, []
     progress = ProgressPrinter(quiet=args.quiet)
     datasets_cache: dict = {}
 
@@ -99,9 +107,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     for name in datasets:
         registry.get("dataset", name)
         queries_of(name)  # creates (generates, if needed) each dataset once, in this process
-    specs = expand_grid(registry, methods=methods, descriptors=descs, ff3ds=ff3ds, datasets=datasets,
-                        queries=split_list(args.query) or None, seeds=_seeds(args.seeds), sets=sets,
-                        dataset_factory=queries_of)
+    specs, seen = [], set()
+    for variant in variants:
+        for spec in expand_grid(registry, methods=methods, descriptors=descs, ff3ds=ff3ds, datasets=datasets,
+                                queries=split_list(args.query) or None, seeds=_seeds(args.seeds),
+                                sets={**sets, **variant}, dataset_factory=queries_of):
+            key = (spec.label(), tuple(sorted(spec.sets.items())))
+            if key not in seen:
+                seen.add(key)
+                specs.append(spec)
     out = Path(args.out)
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
                   overwrite=args.overwrite)
@@ -152,15 +166,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress.line(f"    AUC {m['auc']:.3f}  e_p median {m['ep_median']:.3f} m  e_θ median "
                       f"{m['eth_median']:.2f}°  map {m['map_size_mib']:.1f} MiB  ({result.timing['total_s']:.1f} s)")
     progress.line(f"finished {len(done)} run(s), {len(failed)} failed, in {time.perf_counter() - t0:.1f} s")
-    if done:
+    ids = {r.run_id for r in done}
+    finished = [r for r in iter_results(out) if r.run_id in ids] if done else []
+    if finished and print_table:
         from topobench.leaderboard.table import leaderboard, render, results_frame
 
-        ids = {r.run_id for r in done}
-        table = leaderboard(results_frame(r for r in iter_results(out) if r.run_id in ids))
-        print(render(table, "markdown"))
+        print(render(leaderboard(results_frame(finished)), "markdown"))
     for label, msg in failed:
         print(f"failed: {label}: {msg}", file=sys.stderr)
-    return 1 if failed else 0
+    return (1 if failed else 0), finished
 
 
 def _where(items: Sequence[str] | None) -> dict[str, str]:
@@ -191,6 +205,78 @@ def _results(paths: Sequence[str], where: dict[str, str] | None = None) -> list:
     if not out:
         raise UserError("no runs match the filter")
     return out
+
+
+SWEEPS: dict[str, tuple[str, list]] = {
+    # paper sec:experiments (fig:particle_count_tradeoff, the α and τ_diversity sweeps)
+    "particles": ("filter.n_particles", [50, 100, 200, 500, 1000, 2000]),
+    "alpha": ("filter.alpha", [round(0.1 * i, 1) for i in range(11)]),
+    "diversity": ("map.tau_diversity", [0.0, 0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25]),
+}
+
+
+def cmd_ablation(args: argparse.Namespace) -> int:
+    """A paper sweep through the scheduler and caches: its table (markdown) and figure (PNG and SVG)."""
+    from topobench.harness.registry import get_registry
+    from topobench.leaderboard.plots import plot_sweep
+    from topobench.leaderboard.table import leaderboard, render, results_frame
+
+    name = args.sweep
+    out = Path(args.out or f"results/ablation-{name}")
+    args.out = str(out)
+    notes = []
+    if args.seeds != "0,1,2" or args.query:
+        notes.append(f"reduced budget: seeds {args.seeds}, queries {args.query or 'all'} (the paper: every query, "
+                     "seeds 0-2)")
+    if name in SWEEPS:
+        key, values = SWEEPS[name]
+        if args.values:
+            values = [v.strip() for v in args.values.split(",") if v.strip()]
+            notes.append(f"reduced sweep: {key} in {', '.join(map(str, values))}")
+        variants = [{key: str(v)} for v in values]
+        field = f"config.core.{key}"
+    else:  # descriptor / ff3d: every registered plugin that is ready here
+        reg = get_registry()
+        kind = name
+        ready, skipped = [], []
+        for e in reg.entries():
+            if e.kind == kind:
+                st = e.status_text()
+                (ready if st == "ready" else skipped).append((e.name, st))
+        if args.values:
+            ready = [(n, st) for n, st in ready if n in args.values.split(",")]
+        for n, st in skipped:
+            notes.append(f"skipped {kind} {n}: {st}")
+        if not ready:
+            raise UserError(f"no {kind} plugin is ready here; " + "; ".join(notes))
+        setattr(args, kind, ",".join(n for n, _ in ready))
+        variants, field = [{}], kind
+    for n in notes:
+        print(n, file=sys.stderr)
+    rc, results = _run(args, variants, print_table=False)
+    if not results:
+        return rc or 1
+    df = results_frame(results)
+    table = leaderboard(df, by=["method", field], latency=True)
+    text = render(table, "markdown", by=["method", field])
+    if name == "diversity" and "map_size_mib" in table:
+        base = table[table[field] == 0.0].set_index("method")["map_size_mib"] if (table[field] == 0.0).any() else None
+        if base is not None:
+            rel = [r.map_size_mib / base.get(r.method, float("nan")) for r in table.itertuples()]
+            text += "\n\nmap size relative to the unreduced map (τ = 0): " + ", ".join(
+                f"{v}: {x:.2f}" for v, x in zip(table[field], rel, strict=True))
+    header = f"# ablation {name} ({field})\n\n" + "".join(f"> {n}\n" for n in notes) + "\n"
+    (out / f"ablation-{name}.md").write_text(header + text + "\n")
+    figs = []
+    if name in SWEEPS:
+        rows = df.to_dict("records")
+        for suffix in ("png", "svg"):
+            figs.append(plot_sweep(rows, field, out / f"ablation-{name}.{suffix}", metric="auc"))
+            if name == "particles":
+                figs.append(plot_sweep(rows, field, out / f"ablation-{name}-latency.{suffix}", metric="filter_ms"))
+    print(header + text)
+    print(f"\nwrote {out / f'ablation-{name}.md'}" + "".join(f", {f}" for f in figs))
+    return rc
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
@@ -430,6 +516,22 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--ci", type=float, metavar="LEVEL", help="bootstrap confidence intervals at LEVEL percent "
                     "over seeds and frames (e.g. 95; the paper reports none)")
     lb.set_defaults(func=cmd_leaderboard)
+
+    ab = sub.add_parser("ablation", help="a paper sweep (particles, alpha, diversity, descriptor, ff3d) + figure",
+                        description="Run one of the paper's sweeps through the scheduler and caches, write its table "
+                        "and figure under --out, and say what was skipped or reduced.")
+    ab.add_argument("sweep", choices=[*SWEEPS, "descriptor", "ff3d"])
+    ab.add_argument("--values", help="comma list replacing the sweep's values / plugins (labelled reduced)")
+    for flag, default in (("--method", "ours"), ("--descriptor", DEFAULT_DESCRIPTOR), ("--ff3d", DEFAULT_FF3D),
+                          ("--dataset", DEFAULT_DATASET), ("--query", ""), ("--seeds", "0,1,2")):
+        ab.add_argument(flag, default=default, help=f"as for run (default {default or 'all'})")
+    ab.add_argument("--set", action="append", metavar="KEY=VALUE")
+    ab.add_argument("--out", help="results directory (default results/ablation-<sweep>)")
+    ab.add_argument("--workers", default="auto")
+    for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
+        ab.add_argument(flag)
+    ab.set_defaults(func=cmd_ablation, no_cache=False, overwrite=False, rerun=False, retries=1, show_config=False,
+                    quiet=False, executor="local")
 
     pt = sub.add_parser("plot", help="plots of stored results (PNG or SVG by the output suffix)")
     psub = pt.add_subparsers(dest="plot", metavar="PLOT", parser_class=_Parser, required=True)

@@ -42,6 +42,8 @@ def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
             continue
         row = r.flat()
         row["latency_ms"], row["ff3d_ms"], row["ff3d_cache_hits"] = _latencies(row)
+        n = row.get("timing.n_query_frames") or 0
+        row["filter_ms"] = 1e3 * float(row.get("timing.filter_s") or 0.0) / n if n else float("nan")
         row["path"] = str(r.path) if r.path is not None else None
         rows.append(row)
     if not rows:

@@ -54,16 +54,20 @@ def _datasets(registry: Registry) -> None:
 
 
 def _real_datasets(registry: Registry) -> None:
+    from topobench.datasets.common import data_status
+
     cold = "topobench.datasets.cold:ColdDataset"
-    registry.add_dataset("cold", cold, description="COLD-Freiburg (native layout; --data-root or TOPOBENCH_DATA_COLD): "
+    registry.add_dataset("cold", cold, status=data_status("cold"),
+                         description="COLD-Freiburg (native layout; --data-root or TOPOBENCH_DATA_COLD): "
                          "map Seq1+Seq2 cloudy1-3, queries Seq1/Seq2 night1, Seq1 sunny1")
-    registry.add_dataset("cold-aliasing", cold, conf={"split": "aliasing"},
+    registry.add_dataset("cold-aliasing", cold, conf={"split": "aliasing"}, status=data_status("cold"),
                          description="COLD perceptual-aliasing split (sec:experiments:pa): map Seq2 cloudy2, "
                          "query Seq2 cloudy1")
     registry.add_dataset("4seasons", "topobench.datasets.fourseasons:FourSeasonsDataset",
+                         status=data_status("4seasons"),
                          description="4Seasons Neighborhood (native layout; TOPOBENCH_DATA_4SEASONS): map 1, 2, 6, "
                          "queries 3, 4, 7; keyframe GT in ENU, VIO odometry")
-    registry.add_dataset("robotcar", "topobench.datasets.robotcar:RobotCarDataset",
+    registry.add_dataset("robotcar", "topobench.datasets.robotcar:RobotCarDataset", status=data_status("robotcar"),
                          description="Oxford RobotCar + RTK (native layout; TOPOBENCH_DATA_ROBOTCAR): 2 map, 3 query "
                          "traversals, common route, every 10th query frame")
 
