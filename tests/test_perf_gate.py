@@ -34,6 +34,7 @@ def repo(tmp_path):
     r = tmp_path / "repo"
     (r / "toypkg").mkdir(parents=True)
     (r / "benchmarks").mkdir()
+    (r / "benchmarks" / "__init__.py").write_text("")  # as in topobench: the import-path trap the gate avoids
     (r / "toypkg" / "__init__.py").write_text(textwrap.dedent(FAST))
     (r / "benchmarks" / "test_bench_toy.py").write_text(textwrap.dedent(BENCH))
     _git(r, "init", "-q")
@@ -43,11 +44,11 @@ def repo(tmp_path):
 
 
 def test_gate_passes_unchanged_and_fails_on_a_slowed_copy(repo):
-    same = perf_compare(repo, "HEAD", threshold=1.3, rounds=2, line=lambda _: None)
+    same = perf_compare(repo, "HEAD", threshold=1.3, rounds=2, package="toypkg", line=lambda _: None)
     assert same.ok and list(same.ratios) == ["test_bench_toy.py::test_work"]
     assert 0.6 < same.ratios["test_bench_toy.py::test_work"] < 1.3
     (repo / "toypkg" / "__init__.py").write_text(textwrap.dedent(SLOW))  # the working tree is ~5× slower
-    slow = perf_compare(repo, "HEAD", threshold=1.3, rounds=2, line=lambda _: None)
+    slow = perf_compare(repo, "HEAD", threshold=1.3, rounds=2, package="toypkg", line=lambda _: None)
     assert not slow.ok and slow.suspects == ["test_bench_toy.py::test_work"]
     assert slow.failed["test_bench_toy.py::test_work"] > 2.0
     assert not (repo / ".git" / "worktrees").exists() or not any((repo / ".git" / "worktrees").iterdir())

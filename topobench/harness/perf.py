@@ -40,23 +40,39 @@ class GateResult:
 
 
 def run_suite(code_root: Path, bench_dir: Path, out_json: Path, *, select: str | None = None,
-              min_time: float = 1e-3, max_time: float = 0.5, min_rounds: int = 5, extra: Sequence[str] = ()
-              ) -> dict[str, list[float]]:
+              min_time: float = 1e-3, max_time: float = 0.5, min_rounds: int = 5, extra: Sequence[str] = (),
+              package: str | None = None) -> dict[str, list[float]]:
     """Run the benchmarks in ``bench_dir`` against the code in ``code_root``; → {name: per-round seconds}."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(code_root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    cmd = [sys.executable, "-m", "pytest", "-q", str(bench_dir), "--benchmark-only", "--benchmark-enable",
+    # --import-mode=importlib: pytest must not prepend the benchmarks' package root to sys.path, or every
+    # revision would import the checkout that holds the benchmark files instead of its own tree
+    cmd = [sys.executable, "-m", "pytest", "-q", str(bench_dir), "--import-mode=importlib", "--benchmark-only",
+           "--benchmark-enable",
            f"--benchmark-json={out_json}", f"--benchmark-min-time={min_time}", f"--benchmark-max-time={max_time}",
            f"--benchmark-min-rounds={min_rounds}", "--continue-on-collection-errors", "-p", "no:cacheprovider",
            "-o", "addopts=", "--rootdir", str(bench_dir), *extra]
     if select:
         cmd += ["-k", select]
+    _check_imports_from(code_root, env, package)
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=code_root)
     if not out_json.exists():
         raise UserError(f"benchmarks against {code_root} produced no results (exit {proc.returncode}):\n"
                         f"{(proc.stdout + proc.stderr)[-2000:]}")
     data = json.loads(out_json.read_text())
     return {b["fullname"]: list(b["stats"]["data"]) for b in data["benchmarks"]}
+
+
+def _check_imports_from(code_root: Path, env: dict[str, str], package: str | None) -> None:
+    """Make sure ``package`` resolves inside ``code_root`` under ``env`` (else both runs would time one tree)."""
+    if not package:
+        return
+    proc = subprocess.run([sys.executable, "-c", f"import {package}, os; print(os.path.realpath({package}.__file__))"],
+                          capture_output=True, text=True, env=env, cwd=code_root)
+    where = proc.stdout.strip()
+    if proc.returncode != 0 or not where.startswith(str(Path(code_root).resolve())):
+        raise UserError(f"with PYTHONPATH={code_root}, '{package}' imports from {where or proc.stderr.strip()[-300:]}, "
+                        "not from that tree; the comparison would be meaningless")
 
 
 def _median(xs: Sequence[float]) -> float:
@@ -79,7 +95,7 @@ def _worktree(repo: Path, rev: str, into: Path) -> Path:
 
 def perf_compare(repo: Path, base_rev: str, *, bench_dir: Path | None = None, threshold: float = 1.30,
                  rounds: int = 2, min_time: float = 1e-3, max_time: float = 0.5, select: str | None = None,
-                 line: Callable[[str], None] = print) -> GateResult:
+                 package: str | None = "topobench", line: Callable[[str], None] = print) -> GateResult:
     """Compare the working tree at ``repo`` against ``base_rev`` (see the module docstring)."""
     repo = Path(repo).resolve()
     bench_dir = Path(bench_dir or repo / "benchmarks").resolve()
@@ -96,7 +112,7 @@ def perf_compare(repo: Path, base_rev: str, *, bench_dir: Path | None = None, th
                 for name, root in (("base", base_tree), ("head", repo)):
                     line(f"  round {r + 1}/{rounds}: {name} ({base_rev if name == 'base' else 'working tree'})")
                     got = run_suite(root, bench_dir, Path(tmp) / f"{name}{r}.json", select=select,
-                                    min_time=min_time, max_time=max_time)
+                                    min_time=min_time, max_time=max_time, package=package)
                     for k, v in got.items():
                         pooled[name][k] += v
             res.ratios = compare_medians(pooled["base"], pooled["head"])
