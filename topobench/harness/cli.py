@@ -95,6 +95,9 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
         res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], datasets[0], "", 0, sets), registry)
         print(format_config(res.core, res.plugin_conf))
         return 0, []
+    for d in dict.fromkeys(descs):  # a descriptor without its weights fails here, before any dataset work
+        res = Resolved(RunSpec(methods[0], d, ff3ds[0], datasets[0], "", 0, sets), registry)
+        res.entries["descriptor"].create(**res.overrides["descriptor"])
     progress = ProgressPrinter(quiet=args.quiet)
     datasets_cache: dict = {}
 
@@ -445,6 +448,47 @@ def cmd_perf_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_weights(args: argparse.Namespace) -> int:
+    """``bench weights list`` (what each preset needs, where it looks, found or not) and ``verify``."""
+    from tabulate import tabulate
+
+    from topobench.plugins.descriptors.official import PRESETS, build_preset
+    from topobench.plugins.weights import find_weights, load_strict, sha256_of
+
+    names = [n for n in PRESETS if not args.preset or n in args.preset.split(",")]
+    if not names:
+        raise UserError(f"--preset {args.preset}: no such preset; presets: {', '.join(PRESETS)}")
+    rows, bad = [], 0
+    for n in names:
+        spec = PRESETS[n]["weights"]
+        path = find_weights(spec)
+        if args.action == "list":
+            rows.append((n, spec.filename, str(path) if path else "not found", spec.source, spec.licence))
+            continue
+        if path is None:
+            rows.append((n, "not found", "-", f"put {spec.filename} in {spec.locations()[0].parent}/"))
+            continue
+        sha = sha256_of(path)
+        check = "-" if not spec.sha256 else ("ok" if sha == spec.sha256 else "MISMATCH")
+        try:
+            load_strict(build_preset(n), path, spec)
+            loads = "strict load ok"
+        except UserError as exc:
+            loads, bad = f"FAILS: {exc}", bad + 1
+        bad += check == "MISMATCH"
+        published = f"published: {check}" if spec.sha256 else "no published checksum"
+        rows.append((n, str(path), f"sha256 {sha[:16]}… ({published})", loads))
+    head = ["preset", "file", "found at", "published at", "licence"] if args.action == "list" else \
+        ["preset", "file", "checksum", "architecture"]
+    print(tabulate(rows, headers=head))
+    if args.action == "list":
+        from topobench.plugins.weights import weights_dir
+
+        print(f"\nsearch order: --set descriptor.weights=PATH, {weights_dir()}/<preset>/<file>, "
+              "$TORCH_HOME/hub/checkpoints/<file>")
+    return 1 if bad else 0
+
+
 def cmd_world_preview(args: argparse.Namespace) -> int:
     from topobench.datasets.synthetic.preview import preview
     from topobench.harness.config import parse_sets
@@ -574,6 +618,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--kind", help="with clear: only this kind (descriptors, maps, ...)")
     c.add_argument("--cache-dir")
     c.set_defaults(func=cmd_cache)
+
+    wt = sub.add_parser("weights", help="official model weights: what each preset needs, where it looks, verify")
+    wt.add_argument("action", choices=["list", "verify"])
+    wt.add_argument("--preset", help="comma list of presets (default: all)")
+    wt.set_defaults(func=cmd_weights)
 
     pf = sub.add_parser("perf", help="latency tools")
     pfsub = pf.add_subparsers(dest="perf_command", metavar="ACTION", parser_class=_Parser, required=True)

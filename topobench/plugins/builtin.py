@@ -36,6 +36,17 @@ def _descriptors(registry: Registry) -> None:
                             description="ImageNet EfficientNet-Lite0 (shipped wheel) + GeM, 1280-d")
 
 
+def _official_descriptors(registry: Registry) -> None:
+    from topobench.plugins.descriptors.official import PRESETS
+    from topobench.plugins.weights import weights_status
+
+    for name, spec in PRESETS.items():
+        registry.add_descriptor(name, "topobench.plugins.descriptors.official:OfficialDescriptor",
+                                conf={"preset": name}, status=weights_status(spec["weights"]),
+                                description=f"{spec['family']} ResNet-50, {spec['dim']}-d (official weights: "
+                                f"{spec['weights'].filename})")
+
+
 def _ff3d(registry: Registry) -> None:
     registry.add_ff3d("opencv-sfm", "topobench.plugins.ff3d.opencv_sfm:OpenCVSfM",
                       description="classical RootSIFT + essential matrix + PnP multi-view poses (CPU)")
@@ -72,4 +83,4 @@ def _real_datasets(registry: Registry) -> None:
                          "traversals, common route, every 10th query frame")
 
 
-_REGISTRARS = [_descriptors, _ff3d, _methods, _datasets, _real_datasets]
+_REGISTRARS = [_descriptors, _official_descriptors, _ff3d, _methods, _datasets, _real_datasets]

@@ -1,0 +1,97 @@
+"""Official descriptor presets on randomly initialised models: architecture (parameter counts and key names of
+the reference), shapes, L2 norm, strict loading of state dicts, and the no-weights error."""
+
+import numpy as np
+import pytest
+import torch
+
+from tests.conftest import run_bench
+from topobench.harness.errors import UserError
+from topobench.plugins.descriptors.official import PRESETS, OfficialDescriptor, build_preset
+from topobench.plugins.weights import load_strict
+
+
+def _params(m):
+    return sum(p.numel() for p in m.parameters())
+
+
+@pytest.mark.parametrize("preset,millions", [("cosplace2048", 27.70), ("cosplace128", 23.77), ("eigenplaces512", 24.56),
+                                             ("mixvpr128", 9.90), ("mixvpr512", 10.09), ("mixvpr4096", 10.88)])
+def test_parameter_counts_match_the_reference(preset, millions):
+    assert _params(build_preset(preset)) / 1e6 == pytest.approx(millions, abs=0.006)
+
+
+def test_checkpoint_key_names():
+    keys = list(build_preset("mixvpr512").state_dict())
+    assert len(keys) == 286  # reference: 286 keys in the official layout
+    assert {k.split(".")[0] for k in keys} == {"backbone", "aggregator"}
+    assert "backbone.model.layer3.5.bn3.running_var" in keys and "aggregator.mix.3.mix.3.weight" in keys
+    assert "aggregator.channel_proj.weight" in keys and "aggregator.row_proj.bias" in keys
+    assert not any(k.startswith("backbone.model.layer4") for k in keys)
+    cp = build_preset("cosplace512").state_dict()
+    assert {k.split(".")[1] for k in cp if k.startswith("backbone.")} == {"0", "1", "4", "5", "6", "7"}
+    assert "aggregation.1.p" in cp and cp["aggregation.3.weight"].shape == (512, 2048)
+
+
+def _fake_weights(tmp_path, preset, wrap=None, drop=None, extra=None):
+    torch.manual_seed(0)
+    state = build_preset(preset).state_dict()
+    if drop:
+        state.pop(drop)
+    if extra:
+        state[extra] = torch.zeros(1)
+    if wrap == "module":
+        state = {f"module.{k}": v for k, v in state.items()}
+    elif wrap == "lightning":
+        state = {"state_dict": state, "epoch": 3}
+    path = tmp_path / PRESETS[preset]["weights"].filename
+    torch.save(state, path)
+    return path
+
+
+@pytest.mark.parametrize("wrap", [None, "module", "lightning"])
+def test_strict_loading_through_known_wrappers(tmp_path, wrap):
+    path = _fake_weights(tmp_path, "mixvpr128", wrap=wrap)
+    model = build_preset("mixvpr128")
+    load_strict(model, path)
+    torch.manual_seed(0)
+    ref = build_preset("mixvpr128").state_dict()
+    assert all(torch.equal(v, ref[k]) for k, v in model.state_dict().items())
+
+
+def test_mismatched_files_are_loud(tmp_path):
+    with pytest.raises(UserError, match="missing aggregator.row_proj.bias"):
+        load_strict(build_preset("mixvpr128"), _fake_weights(tmp_path, "mixvpr128", drop="aggregator.row_proj.bias"))
+    with pytest.raises(UserError, match="unexpected head.extra"):
+        load_strict(build_preset("mixvpr128"), _fake_weights(tmp_path, "mixvpr128", extra="head.extra"))
+    with pytest.raises(UserError, match="wrong shape"):  # a 512-d file for the 128-d preset
+        load_strict(build_preset("mixvpr128"), _fake_weights(tmp_path, "mixvpr512"))
+
+
+def test_descriptor_runs_with_loaded_weights(tmp_path, monkeypatch):
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path))
+    (tmp_path / "mixvpr128").mkdir()
+    _fake_weights(tmp_path / "mixvpr128", "mixvpr128")
+    d = OfficialDescriptor("mixvpr128", device="cpu")
+    imgs = [np.random.default_rng(i).integers(0, 255, (120, 160, 3), dtype=np.uint8) for i in range(3)]
+    out = d.describe(imgs)
+    assert out.shape == (3, 128) and out.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-5)
+    assert d.preprocess(imgs[:1]).shape == (1, 3, 320, 320)  # MixVPR's fixed input
+    assert len(d.fingerprint["weights_sha256"]) == 64
+    c = build_preset("cosplace128").eval()
+    with torch.inference_mode():
+        y = c(torch.randn(2, 3, 96, 128))  # full resolution, any size
+    assert y.shape == (2, 128) and torch.allclose(y.norm(dim=1), torch.ones(2), atol=1e-5)
+
+
+def test_without_weights_one_clear_message_before_any_work(tmp_path):
+    env = {"TOPOBENCH_WEIGHTS": str(tmp_path)}
+    proc = run_bench("run", "--descriptor", "mixvpr512", "--out", tmp_path / "r", env=env)
+    assert proc.returncode == 2
+    msg = proc.stderr
+    assert "mixvpr512 needs its weights resnet50_MixVPR_512_channels(256)_rows(2).ckpt" in msg
+    assert str(tmp_path / "mixvpr512") in msg and "github.com/amaralibey/MixVPR" in msg
+    assert not (tmp_path / "r").exists()
+    listing = run_bench("weights", "list", env={"TOPOBENCH_WEIGHTS": str(tmp_path)})
+    assert listing.returncode == 0 and "cosplace2048" in listing.stdout and "not found" in listing.stdout

@@ -1,0 +1,293 @@
+"""Official VPR descriptors (paper ``sec:experiments:descriptor``), reimplemented from
+``reference/descriptors.md`` §2 with the official checkpoints' parameter names, so the published files load
+**strictly** (no code copied; MixVPR has no licence file, so it is written from its description).
+
+Families here: CosPlace (``cosplace128`` … ``cosplace2048``), EigenPlaces (``eigenplaces128/256/512/2048``),
+MixVPR (``mixvpr128``, ``mixvpr512`` — the paper's default —, ``mixvpr4096``); all on a ResNet-50 with
+torchvision's module names, built with random init (nothing is downloaded). Preprocessing: ImageNet
+normalisation; CosPlace/EigenPlaces at full resolution, MixVPR resized to 320×320 (bicubic, as its demo).
+Not yet here (open work): NetVLAD, ImRet, AnyLoc, CricaVPR, MegaLoc, BoQ, SALAD.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from topobench.harness.specs import Descriptor
+from topobench.plugins.weights import WeightSpec, load_strict, require_weights
+
+__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_preset", "OfficialDescriptor", "PRESETS",
+           "MIXVPR_SHAPES"]
+
+MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
+MIXVPR_SHAPES = {128: (64, 2), 512: (256, 2), 4096: (1024, 4)}   # dim → (out_channels, out_rows)
+MIXVPR_FILES = {128: "resnet50_MixVPR_128_channels(64)_rows(2).ckpt",
+                512: "resnet50_MixVPR_512_channels(256)_rows(2).ckpt",
+                4096: "resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt"}
+
+
+def build_resnet(depth: int = 50, drop_layer4: bool = False):
+    """A ResNet-18/50/101 with torchvision's module and parameter names (``conv1``, ``bn1``, ``layer1.0.conv1``,
+    ``layer1.0.downsample.0``, …), random init; ``drop_layer4`` sets ``layer4`` to None (MixVPR's crop)."""
+    from torch import nn
+
+    class Bottleneck(nn.Module):
+        expansion = 4
+
+        def __init__(self, cin: int, width: int, stride: int = 1, downsample=None) -> None:
+            super().__init__()
+            self.conv1 = nn.Conv2d(cin, width, 1, bias=False)
+            self.bn1 = nn.BatchNorm2d(width)
+            self.conv2 = nn.Conv2d(width, width, 3, stride, 1, bias=False)
+            self.bn2 = nn.BatchNorm2d(width)
+            self.conv3 = nn.Conv2d(width, width * 4, 1, bias=False)
+            self.bn3 = nn.BatchNorm2d(width * 4)
+            self.relu = nn.ReLU(inplace=True)
+            self.downsample = downsample
+
+        def forward(self, x):
+            idt = x if self.downsample is None else self.downsample(x)
+            y = self.relu(self.bn1(self.conv1(x)))
+            y = self.relu(self.bn2(self.conv2(y)))
+            return self.relu(self.bn3(self.conv3(y)) + idt)
+
+    class Basic(nn.Module):
+        expansion = 1
+
+        def __init__(self, cin: int, width: int, stride: int = 1, downsample=None) -> None:
+            super().__init__()
+            self.conv1 = nn.Conv2d(cin, width, 3, stride, 1, bias=False)
+            self.bn1 = nn.BatchNorm2d(width)
+            self.relu = nn.ReLU(inplace=True)
+            self.conv2 = nn.Conv2d(width, width, 3, 1, 1, bias=False)
+            self.bn2 = nn.BatchNorm2d(width)
+            self.downsample = downsample
+
+        def forward(self, x):
+            idt = x if self.downsample is None else self.downsample(x)
+            y = self.relu(self.bn1(self.conv1(x)))
+            return self.relu(self.bn2(self.conv2(y)) + idt)
+
+    block, counts = {18: (Basic, [2, 2, 2, 2]), 50: (Bottleneck, [3, 4, 6, 3]),
+                     101: (Bottleneck, [3, 4, 23, 3])}[depth]
+
+    class ResNet(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
+            self.bn1 = nn.BatchNorm2d(64)
+            self.relu = nn.ReLU(inplace=True)
+            self.maxpool = nn.MaxPool2d(3, 2, 1)
+            cin = 64
+            for i, (n, width) in enumerate(zip(counts, (64, 128, 256, 512), strict=True)):
+                layers = []
+                for k in range(n):
+                    stride = 2 if (k == 0 and i > 0) else 1
+                    down = None
+                    if k == 0 and (stride != 1 or cin != width * block.expansion):
+                        down = nn.Sequential(nn.Conv2d(cin, width * block.expansion, 1, stride, bias=False),
+                                             nn.BatchNorm2d(width * block.expansion))
+                    layers.append(block(cin, width, stride, down))
+                    cin = width * block.expansion
+                setattr(self, f"layer{i + 1}", nn.Sequential(*layers))
+            self.out_channels = cin
+            if drop_layer4:
+                self.layer4 = None
+                self.out_channels = cin // 2
+
+        def forward(self, x):
+            x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
+            x = self.layer3(self.layer2(self.layer1(x)))
+            return x if self.layer4 is None else self.layer4(x)
+
+    return ResNet()
+
+
+def _modules():
+    import torch
+    from torch import nn
+    from torch.nn import functional as F
+
+    class L2Norm(nn.Module):
+        def forward(self, x):
+            return F.normalize(x, p=2, dim=1)
+
+    class GeM(nn.Module):
+        """Generalised mean pooling, ``p`` learned (CosPlace ``layers.GeM``: p = 3, eps = 1e-6)."""
+
+        def __init__(self, p: float = 3.0, eps: float = 1e-6) -> None:
+            super().__init__()
+            self.p = nn.Parameter(torch.ones(1) * p)
+            self.eps = eps
+
+        def forward(self, x):
+            return F.avg_pool2d(x.clamp(min=self.eps).pow(self.p), (x.size(-2), x.size(-1))).pow(1.0 / self.p)
+
+    return L2Norm, GeM
+
+
+def build_cosplace(dim: int, depth: int = 50):
+    """CosPlace / EigenPlaces ``GeoLocalizationNet``: ``backbone`` = ResNet children up to layer4 (keys
+    ``backbone.{0,1,4,5,6,7}``), ``aggregation`` = L2Norm, GeM, Flatten, Linear(C, dim), L2Norm."""
+    from torch import nn
+
+    L2Norm, GeM = _modules()
+    r = build_resnet(depth)
+
+    class Net(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.backbone = nn.Sequential(r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3, r.layer4)
+            self.aggregation = nn.Sequential(L2Norm(), GeM(), nn.Flatten(), nn.Linear(r.out_channels, dim), L2Norm())
+
+        def forward(self, x):
+            return self.aggregation(self.backbone(x))
+
+    return Net()
+
+
+def build_mixvpr(dim: int = 512, in_channels: int = 1024, in_hw: int = 20, mix_depth: int = 4, mlp_ratio: int = 1):
+    """MixVPR: ``backbone.model`` = ResNet-50 cropped after layer3 (1024 × 20 × 20 at 320²), ``aggregator`` =
+    ``mix_depth`` feature mixers over the flattened spatial axis (LayerNorm → Linear → ReLU → Linear, residual;
+    keys ``mix.{0,1,3}``), ``channel_proj`` (1024 → out_channels), ``row_proj`` (400 → out_rows), flatten, L2."""
+    import torch
+    from torch import nn
+    from torch.nn import functional as F
+
+    out_channels, out_rows = MIXVPR_SHAPES[dim]
+    hw = in_hw * in_hw
+
+    class Backbone(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.model = build_resnet(50, drop_layer4=True)
+
+        def forward(self, x):
+            return self.model(x)
+
+    class Mixer(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.mix = nn.Sequential(nn.LayerNorm(hw), nn.Linear(hw, hw * mlp_ratio), nn.ReLU(),
+                                     nn.Linear(hw * mlp_ratio, hw))
+
+        def forward(self, x):
+            return x + self.mix(x)
+
+    class Aggregator(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.mix = nn.Sequential(*[Mixer() for _ in range(mix_depth)])
+            self.channel_proj = nn.Linear(in_channels, out_channels)
+            self.row_proj = nn.Linear(hw, out_rows)
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            x = self.mix(x.flatten(2))                                   # B × C × (H·W)
+            x = self.channel_proj(x.permute(0, 2, 1)).permute(0, 2, 1)   # B × out_channels × (H·W)
+            x = self.row_proj(x)                                         # B × out_channels × out_rows
+            return F.normalize(x.flatten(1), p=2, dim=-1)
+
+    class MixVPR(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.backbone = Backbone()
+            self.aggregator = Aggregator()
+
+        def forward(self, x):
+            return self.aggregator(self.backbone(x))
+
+    return MixVPR()
+
+
+def _specs() -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for dim in (128, 256, 512, 1024, 2048):
+        out[f"cosplace{dim}"] = {"family": "cosplace", "dim": dim, "weights": WeightSpec(
+            f"cosplace{dim}", f"ResNet50_{dim}_cosplace.pth",
+            f"https://github.com/gmberton/CosPlace/releases/download/v1.0/ResNet50_{dim}_cosplace.pth", "MIT")}
+    for dim in (128, 256, 512, 2048):
+        out[f"eigenplaces{dim}"] = {"family": "eigenplaces", "dim": dim, "weights": WeightSpec(
+            f"eigenplaces{dim}", f"ResNet50_{dim}_eigenplaces.pth",
+            f"https://github.com/gmberton/EigenPlaces/releases/download/v1.0/ResNet50_{dim}_eigenplaces.pth", "MIT")}
+    for dim, f in MIXVPR_FILES.items():
+        out[f"mixvpr{dim}"] = {"family": "mixvpr", "dim": dim, "weights": WeightSpec(
+            f"mixvpr{dim}", f, "Google Drive links in the README of github.com/amaralibey/MixVPR",
+            "no licence file (all rights reserved unless the authors say otherwise)")}
+    return out
+
+
+PRESETS = _specs()
+
+
+def build_preset(name: str):
+    """The random-init architecture of a preset (what its weights file must fit)."""
+    spec = PRESETS[name]
+    return build_mixvpr(spec["dim"]) if spec["family"] == "mixvpr" else build_cosplace(spec["dim"])
+
+
+class OfficialDescriptor(Descriptor):
+    """One official preset (see :data:`PRESETS`): random-init architecture + strictly loaded weights."""
+
+    default_conf: dict[str, Any] = {"preset": "mixvpr512", "weights": None, "batch_size": 8, "device": "auto",
+                                    "resize": None}
+
+    def __init__(self, preset: str = "mixvpr512", weights: str | None = None, batch_size: int = 8,
+                 device: str = "auto", resize: list[int] | None = None) -> None:
+        from topobench.harness.errors import UserError
+
+        if preset not in PRESETS:
+            raise UserError(f"unknown descriptor preset {preset!r}; presets: {', '.join(PRESETS)}")
+        spec = PRESETS[preset]
+        self.name, self.family, self.dim, self.spec = preset, spec["family"], spec["dim"], spec["weights"]
+        self.weights = weights
+        self.batch_size = int(batch_size)
+        self._device = device
+        # MixVPR's linear layers are tied to a 20 × 20 map: 320 × 320 input; the others run at full resolution
+        self.resize = (320, 320) if self.family == "mixvpr" else (tuple(resize) if resize else None)
+        self._model = None
+        self._sha: str | None = None
+        require_weights(self.spec, weights)  # fail before any work, with where to put the file
+
+    def build(self):
+        return build_preset(self.name)
+
+    def _load(self):
+        if self._model is None:
+            import torch
+
+            model = self.build()
+            self._sha = load_strict(model, require_weights(self.spec, self.weights), self.spec)
+            self._dev = ("cuda" if torch.cuda.is_available() else "cpu") if self._device == "auto" else self._device
+            self._model = model.eval().to(self._dev)
+        return self._model
+
+    def preprocess(self, images: list[np.ndarray]):
+        """uint8 RGB → ImageNet-normalised float tensor (resized for MixVPR: bicubic 320 × 320)."""
+        import cv2
+        import torch
+
+        arr = [cv2.resize(im, self.resize, interpolation=cv2.INTER_CUBIC) if self.resize and
+               (im.shape[1], im.shape[0]) != self.resize else im for im in images]
+        x = torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float() / 255.0
+        return (x - torch.tensor(MEAN).view(1, 3, 1, 1)) / torch.tensor(STD).view(1, 3, 1, 1)
+
+    def describe(self, images: list[np.ndarray]) -> np.ndarray:
+        import torch
+
+        model = self._load()
+        out = []
+        with torch.inference_mode():
+            for i in range(0, len(images), self.batch_size):
+                d = model(self.preprocess(images[i:i + self.batch_size]).to(self._dev))
+                out.append(torch.nn.functional.normalize(d.float(), dim=1).cpu().numpy())
+        return np.concatenate(out).astype(np.float32) if out else np.zeros((0, self.dim), np.float32)
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        if self._sha is None:  # the file's content names the computation (before and after loading alike)
+            from topobench.plugins.weights import sha256_of
+
+            self._sha = sha256_of(require_weights(self.spec, self.weights))
+        return {"name": self.name, "dim": self.dim, "resize": self.resize, "weights_sha256": self._sha, "code": 1}
