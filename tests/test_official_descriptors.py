@@ -16,7 +16,8 @@ def _params(m):
 
 
 @pytest.mark.parametrize("preset,millions", [("cosplace2048", 27.70), ("cosplace128", 23.77), ("eigenplaces512", 24.56),
-                                             ("mixvpr128", 9.90), ("mixvpr512", 10.09), ("mixvpr4096", 10.88)])
+                                             ("mixvpr128", 9.90), ("mixvpr512", 10.09), ("mixvpr4096", 10.88),
+                                             ("imret", 46.70)])
 def test_parameter_counts_match_the_reference(preset, millions):
     assert _params(build_preset(preset)) / 1e6 == pytest.approx(millions, abs=0.006)
 
@@ -31,6 +32,9 @@ def test_checkpoint_key_names():
     cp = build_preset("cosplace512").state_dict()
     assert {k.split(".")[1] for k in cp if k.startswith("backbone.")} == {"0", "1", "4", "5", "6", "7"}
     assert "aggregation.1.p" in cp and cp["aggregation.3.weight"].shape == (512, 2048)
+    ir = build_preset("imret").state_dict()
+    assert {k.split(".")[1] for k in ir if k.startswith("features.")} == {"0", "1", "4", "5", "6", "7"}
+    assert "pool.p" in ir and ir["whiten.weight"].shape == (2048, 2048)
 
 
 def _fake_weights(tmp_path, preset, wrap=None, drop=None, extra=None):
@@ -47,6 +51,19 @@ def _fake_weights(tmp_path, preset, wrap=None, drop=None, extra=None):
     path = tmp_path / PRESETS[preset]["weights"].filename
     torch.save(state, path)
     return path
+
+
+def test_imret_checkpoint_with_meta(tmp_path, monkeypatch):
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path))
+    (tmp_path / "imret").mkdir()
+    torch.manual_seed(1)
+    state = {"meta": {"architecture": "resnet101", "pooling": "gem", "whitening": True, "mean": [0.4, 0.5, 0.6],
+                      "std": [0.2, 0.2, 0.2]}, "state_dict": build_preset("imret").state_dict()}
+    torch.save(state, tmp_path / "imret" / PRESETS["imret"]["weights"].filename)
+    d = OfficialDescriptor("imret", device="cpu")
+    out = d.describe([np.full((64, 80, 3), 90, np.uint8)])
+    assert out.shape == (1, 2048) and d.mean == (0.4, 0.5, 0.6)
+    assert d.preprocess([np.zeros((1200, 1600, 3), np.uint8)]).shape == (1, 3, 768, 1024)  # longer side 1024
 
 
 @pytest.mark.parametrize("wrap", [None, "module", "lightning"])

@@ -2,7 +2,8 @@
 ``reference/descriptors.md`` §2 with the official checkpoints' parameter names, so the published files load
 **strictly** (no code copied; MixVPR has no licence file, so it is written from its description).
 
-Families here: CosPlace (``cosplace128`` … ``cosplace2048``), EigenPlaces (``eigenplaces128/256/512/2048``),
+Families here: ImRet (``imret``: cirtorch ResNet-101 GeM + learned whitening, the paper's ALLOM descriptor),
+CosPlace (``cosplace128`` … ``cosplace2048``), EigenPlaces (``eigenplaces128/256/512/2048``),
 MixVPR (``mixvpr128``, ``mixvpr512`` — the paper's default —, ``mixvpr4096``); all on a ResNet-50 with
 torchvision's module names, built with random init (nothing is downloaded). Preprocessing: ImageNet
 normalisation; CosPlace/EigenPlaces at full resolution, MixVPR resized to 320×320 (bicubic, as its demo).
@@ -148,6 +149,30 @@ def build_cosplace(dim: int, depth: int = 50):
     return Net()
 
 
+def build_imret(depth: int = 101, whiten: bool = True):
+    """ImRet (cirtorch ``ImageRetrievalNet``): ``features`` = ResNet children up to layer4 (keys
+    ``features.{0,1,4,5,6,7}``), GeM (``pool.p``, init 3), L2, ``whiten`` Linear(2048, 2048), L2. The original
+    returns D × N; this module returns N × D."""
+    from torch import nn
+    from torch.nn import functional as F
+
+    _, GeM = _modules()
+    r = build_resnet(depth)
+
+    class ImRet(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.features = nn.Sequential(r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3, r.layer4)
+            self.pool = GeM()
+            self.whiten = nn.Linear(r.out_channels, r.out_channels) if whiten else None
+
+        def forward(self, x):
+            v = F.normalize(self.pool(self.features(x)).flatten(1), dim=1)
+            return v if self.whiten is None else F.normalize(self.whiten(v), dim=1)
+
+    return ImRet()
+
+
 def build_mixvpr(dim: int = 512, in_channels: int = 1024, in_hw: int = 20, mix_depth: int = 4, mlp_ratio: int = 1):
     """MixVPR: ``backbone.model`` = ResNet-50 cropped after layer3 (1024 × 20 × 20 at 320²), ``aggregator`` =
     ``mix_depth`` feature mixers over the flattened spatial axis (LayerNorm → Linear → ReLU → Linear, residual;
@@ -215,6 +240,10 @@ def _specs() -> dict[str, dict[str, Any]]:
         out[f"mixvpr{dim}"] = {"family": "mixvpr", "dim": dim, "weights": WeightSpec(
             f"mixvpr{dim}", f, "Google Drive links in the README of github.com/amaralibey/MixVPR",
             "no licence file (all rights reserved unless the authors say otherwise)")}
+    out["imret"] = {"family": "imret", "dim": 2048, "weights": WeightSpec(
+        "imret", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
+        "http://cmp.felk.cvut.cz/cnnimageretrieval/data/networks/retrieval-SfM-120k/"
+        "rSfM120k-tl-resnet101-gem-w-a155e54.pth", "MIT")}
     return out
 
 
@@ -224,7 +253,11 @@ PRESETS = _specs()
 def build_preset(name: str):
     """The random-init architecture of a preset (what its weights file must fit)."""
     spec = PRESETS[name]
-    return build_mixvpr(spec["dim"]) if spec["family"] == "mixvpr" else build_cosplace(spec["dim"])
+    if spec["family"] == "mixvpr":
+        return build_mixvpr(spec["dim"])
+    if spec["family"] == "imret":
+        return build_imret()
+    return build_cosplace(spec["dim"])
 
 
 class OfficialDescriptor(Descriptor):
@@ -246,6 +279,8 @@ class OfficialDescriptor(Descriptor):
         self._device = device
         # MixVPR's linear layers are tied to a 20 × 20 map: 320 × 320 input; the others run at full resolution
         self.resize = (320, 320) if self.family == "mixvpr" else (tuple(resize) if resize else None)
+        self.mean, self.std = MEAN, STD  # ImRet: replaced by its checkpoint's meta mean/std on load
+        self.max_side = 1024 if self.family == "imret" else None
         self._model = None
         self._sha: str | None = None
         require_weights(self.spec, weights)  # fail before any work, with where to put the file
@@ -258,7 +293,12 @@ class OfficialDescriptor(Descriptor):
             import torch
 
             model = self.build()
-            self._sha = load_strict(model, require_weights(self.spec, self.weights), self.spec)
+            path = require_weights(self.spec, self.weights)
+            self._sha = load_strict(model, path, self.spec)
+            if self.family == "imret":
+                meta = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
+                self.mean = tuple(meta.get("mean", MEAN))
+                self.std = tuple(meta.get("std", STD))
             self._dev = ("cuda" if torch.cuda.is_available() else "cpu") if self._device == "auto" else self._device
             self._model = model.eval().to(self._dev)
         return self._model
@@ -268,10 +308,16 @@ class OfficialDescriptor(Descriptor):
         import cv2
         import torch
 
-        arr = [cv2.resize(im, self.resize, interpolation=cv2.INTER_CUBIC) if self.resize and
-               (im.shape[1], im.shape[0]) != self.resize else im for im in images]
+        arr = []
+        for im in images:
+            if self.resize and (im.shape[1], im.shape[0]) != self.resize:
+                im = cv2.resize(im, self.resize, interpolation=cv2.INTER_CUBIC)
+            elif self.max_side and max(im.shape[:2]) > self.max_side:  # cirtorch: thumbnail, longer side 1024
+                f = self.max_side / max(im.shape[:2])
+                im = cv2.resize(im, (round(im.shape[1] * f), round(im.shape[0] * f)), interpolation=cv2.INTER_AREA)
+            arr.append(im)
         x = torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float() / 255.0
-        return (x - torch.tensor(MEAN).view(1, 3, 1, 1)) / torch.tensor(STD).view(1, 3, 1, 1)
+        return (x - torch.tensor(self.mean).view(1, 3, 1, 1)) / torch.tensor(self.std).view(1, 3, 1, 1)
 
     def describe(self, images: list[np.ndarray]) -> np.ndarray:
         import torch
