@@ -10,6 +10,15 @@ import numpy as np
 from topobench.geometry import se2
 
 
+def assert_odometry_composes_to_ground_truth(seq, atol_xy: float = 1e-5, atol_yaw: float = 1e-6) -> None:
+    """Noise-free fixtures: chaining a sequence's odometry from its first pose reproduces every ground-truth pose."""
+    x = seq.frames[0].pose
+    for f in seq.frames[1:]:
+        x = se2.compose(x, f.odometry)
+        np.testing.assert_allclose(x[:2], f.pose[:2], atol=atol_xy)
+        assert abs(se2.wrap(x[2] - f.pose[2])) < atol_yaw
+
+
 def cold_trajectory(n: int, t0: float, start=(0.2, 0.0, 2.9), step=0.15, turn=0.06) -> tuple[np.ndarray, np.ndarray]:
     """Image times (µs-rounded, ≈5 Hz) and planar poses turning left through ±π (file-name precision)."""
     t = np.round(t0 + 0.204 * np.arange(n) + 0.0003 * np.sin(np.arange(n)), 6)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.dataset_fixtures import write_4seasons
+from tests.dataset_fixtures import assert_odometry_composes_to_ground_truth, write_4seasons
 from topobench.datasets.fourseasons import FourSeasonsDataset, read_gnss_poses, read_transformations
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
@@ -39,11 +39,7 @@ def test_noise_free_vio_odometry_composes_to_the_ground_truth_motion(fs):
     root, _ = fs
     ds = _ds(root)
     for seq in ds.map_sequences() + ds.query_sequences():
-        x = seq.frames[0].pose
-        for f in seq.frames[1:]:
-            x = se2.compose(x, f.odometry)
-            np.testing.assert_allclose(x[:2], f.pose[:2], atol=1e-5)
-            assert abs(se2.wrap(x[2] - f.pose[2])) < 1e-6
+        assert_odometry_composes_to_ground_truth(seq)
 
 
 def test_native_parsers(fs):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.dataset_fixtures import write_cold, write_cold_sequence
+from tests.dataset_fixtures import assert_odometry_composes_to_ground_truth, write_cold, write_cold_sequence
 from topobench.datasets.cold import ColdDataset, parse_image_name
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
@@ -51,11 +51,7 @@ def test_noise_free_odometry_composes_to_the_ground_truth_motion(cold):
     root, _ = cold
     ds = ColdDataset(data_root=str(root), split="aliasing")
     for seq in ds.map_sequences() + ds.query_sequences():
-        x = seq.frames[0].pose
-        for f in seq.frames[1:]:
-            x = se2.compose(x, f.odometry)
-            np.testing.assert_allclose(x[:2], f.pose[:2], atol=1e-5)
-            assert abs(se2.wrap(x[2] - f.pose[2])) < 1e-5
+        assert_odometry_composes_to_ground_truth(seq, atol_yaw=1e-5)
         np.testing.assert_array_equal(seq.frames[0].odometry, np.zeros(3))
 
 

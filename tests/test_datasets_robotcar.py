@@ -7,6 +7,7 @@ import pytest
 from tests.dataset_fixtures import (
     BAYER_RGB,
     RTK_HEADER,
+    assert_odometry_composes_to_ground_truth,
     gbrg_mosaic,
     write_robotcar_sdk,
     write_robotcar_traversal,
@@ -59,11 +60,7 @@ def test_frames_ground_truth_and_the_rtk_yaw_offset(rc):
 def test_noise_free_vo_composes_to_the_ground_truth_and_across_the_missing_frame(rc):
     root, _ = rc
     (m,) = _ds(root, overlap_radius=0).map_sequences()
-    x = m.frames[0].pose
-    for f in m.frames[1:]:
-        x = se2.compose(x, f.odometry)
-        np.testing.assert_allclose(x[:2], f.pose[:2], atol=1e-5)
-        assert abs(se2.wrap(x[2] - f.pose[2])) < 1e-6
+    assert_odometry_composes_to_ground_truth(m)
 
 
 def test_every_tenth_query_frame_with_the_skipped_odometry_composed(rc):

@@ -23,9 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from topobench.datasets.common import DatasetFormatError, Problems, data_root, interpolate_poses, odometry_increments
+from topobench.datasets.common import (
+    DatasetFormatError,
+    NamedSplitDataset,
+    Problems,
+    data_root,
+    interpolate_poses,
+    odometry_increments,
+)
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Dataset, Frame, Sequence
+from topobench.harness.specs import Frame, Sequence
 
 __all__ = ["ColdDataset", "parse_image_name", "read_places", "read_odometry", "SPLITS"]
 
@@ -102,7 +109,7 @@ def read_odometry(path: Path, problems: Problems | None = None) -> tuple[np.ndar
     return np.array(t_out), np.array(p_out).reshape(-1, 3)
 
 
-class ColdDataset(Dataset):
+class ColdDataset(NamedSplitDataset):
     """COLD-Freiburg in its native layout (see the module docstring)."""
 
     name = "cold"
@@ -191,16 +198,6 @@ class ColdDataset(Dataset):
         self.problems[name] = probs
         probs.report()
         return seq
-
-    @cached_property
-    def _sequences(self) -> dict[str, Sequence]:
-        return {n: self.load_sequence(n) for n in dict.fromkeys(self.map_names + self.query_names)}
-
-    def map_sequences(self) -> list[Sequence]:
-        return [self._sequences[n] for n in self.map_names]
-
-    def query_sequences(self) -> list[Sequence]:
-        return [self._sequences[n] for n in self.query_names]
 
     @property
     def fingerprint(self) -> dict[str, Any]:

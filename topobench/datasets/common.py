@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +14,10 @@ from numpy.typing import NDArray
 
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
+from topobench.harness.specs import Dataset, Sequence
 
-__all__ = ["data_root", "data_status", "interpolate_poses", "odometry_increments", "Problems", "DatasetFormatError"]
+__all__ = ["NamedSplitDataset", "data_root", "data_status", "interpolate_poses",
+           "odometry_increments", "Problems", "DatasetFormatError"]
 
 
 class DatasetFormatError(UserError):
@@ -97,3 +100,25 @@ def odometry_increments(poses: NDArray[np.float64]) -> NDArray[np.float64]:
     if len(poses) > 1:
         out[1:] = se2.between(poses[:-1], poses[1:])
     return out
+
+
+class NamedSplitDataset(Dataset):
+    """A real dataset whose split is two lists of traversal names (``map_names``, ``query_names``), each
+    loaded once by :meth:`load_sequence` (an adapter that must see all traversals together overrides
+    ``_sequences``)."""
+
+    map_names: list[str]
+    query_names: list[str]
+
+    def load_sequence(self, name: str) -> Sequence:
+        raise NotImplementedError
+
+    @cached_property
+    def _sequences(self) -> dict[str, Sequence]:
+        return {n: self.load_sequence(n) for n in dict.fromkeys(self.map_names + self.query_names)}
+
+    def map_sequences(self) -> list[Sequence]:
+        return [self._sequences[n] for n in self.map_names]
+
+    def query_sequences(self) -> list[Sequence]:
+        return [self._sequences[n] for n in self.query_names]

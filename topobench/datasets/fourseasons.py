@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from topobench.datasets.common import DatasetFormatError, Problems, data_root
+from topobench.datasets.common import DatasetFormatError, NamedSplitDataset, Problems, data_root
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Dataset, Frame, Sequence
+from topobench.harness.specs import Frame, Sequence
 
 __all__ = ["FourSeasonsDataset", "RECORDINGS", "read_transformations", "read_gnss_poses", "read_times",
            "read_vio", "read_calibration", "planar_from_camera", "planar_step"]
@@ -173,7 +173,7 @@ def planar_step(T_prev: np.ndarray, T_next: np.ndarray, scale: float) -> np.ndar
     return np.array([t[2], -t[0], np.arctan2(-rel[0, 2], rel[2, 2])])
 
 
-class FourSeasonsDataset(Dataset):
+class FourSeasonsDataset(NamedSplitDataset):
     """4Seasons Neighborhood in its native layout (see the module docstring)."""
 
     name = "4seasons"
@@ -275,16 +275,6 @@ class FourSeasonsDataset(Dataset):
         self.problems[date] = probs
         probs.report()
         return seq
-
-    @cached_property
-    def _sequences(self) -> dict[str, Sequence]:
-        return {n: self.load_sequence(n) for n in dict.fromkeys(self.map_names + self.query_names)}
-
-    def map_sequences(self) -> list[Sequence]:
-        return [self._sequences[n] for n in self.map_names]
-
-    def query_sequences(self) -> list[Sequence]:
-        return [self._sequences[n] for n in self.query_names]
 
     @property
     def fingerprint(self) -> dict[str, Any]:

@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from topobench.datasets.common import DatasetFormatError, Problems, data_root, interpolate_poses
+from topobench.datasets.common import DatasetFormatError, NamedSplitDataset, Problems, data_root, interpolate_poses
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Dataset, Frame, Sequence
+from topobench.harness.specs import Frame, Sequence
 
 __all__ = ["RobotCarDataset", "demosaic_gbrg", "read_lut", "read_pose_csv", "read_vo", "read_camera_model",
            "rtk_yaw_offset", "common_route_mask"]
@@ -207,7 +207,7 @@ class BayerFrame(Frame):
         return cv2.remap(rgb, mx, my, cv2.INTER_LINEAR)
 
 
-class RobotCarDataset(Dataset):
+class RobotCarDataset(NamedSplitDataset):
     """Oxford RobotCar + RTK in the native layout (see the module docstring)."""
 
     name = "robotcar"
@@ -392,12 +392,6 @@ class RobotCarDataset(Dataset):
         for probs in self.problems.values():
             probs.report()
         return out
-
-    def map_sequences(self) -> list[Sequence]:
-        return [self._sequences[n] for n in self.map_names]
-
-    def query_sequences(self) -> list[Sequence]:
-        return [self._sequences[n] for n in self.query_names]
 
     @property
     def fingerprint(self) -> dict[str, Any]:
