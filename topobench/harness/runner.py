@@ -228,8 +228,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     map_seqs = dataset.map_sequences()
     if not map_seqs or sum(len(s) for s in map_seqs) == 0:
         raise UserError(f"dataset {spec.dataset!r} has no map frames")
-    query = dataset.query(spec.query)
-    if len(query) < 2:
+    query = dataset.query(spec.query) if not map_only else Sequence("", [])
+    if len(query) < 2 and not map_only:
         raise UserError(f"query {spec.query!r} of {spec.dataset!r} has {len(query)} frame(s); at least 2 are "
                         "needed (the first initialises and is not evaluated)")
 
@@ -238,7 +238,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     map_desc = np.concatenate([compute_descriptors(descriptor, s, cache, progress=progress) for s in map_seqs])
     map_descriptor_s = time.perf_counter() - t0
     with timer("descriptor"):
-        q_desc = compute_descriptors(descriptor, query, cache, progress=progress)
+        q_desc = compute_descriptors(descriptor, query, cache, progress=progress) if not map_only else None
 
     rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
     ff3d_run = CachedFF3D(ff3d, cache) if ff3d is not None else None
