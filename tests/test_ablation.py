@@ -32,7 +32,8 @@ def test_descriptor_sweep_says_what_it_skipped(tmp_path):
 
 
 def test_plot_map_draws_the_topometric_map(tmp_path):
-    proc = run_bench("plot", "map", "--method", "ours", "--set", "dataset.route_fraction=0.12", "-o", tmp_path / "m.png")
+    proc = run_bench("plot", "map", "--method", "ours", "--set", "dataset.route_fraction=0.12",
+                     "-o", tmp_path / "m.png")
     assert proc.returncode == 0, proc.stderr[-2000:]
     img = mpimg.imread(tmp_path / "m.png")
     assert img.shape[:2] == (600, 700) and img[..., :3].std() > 0.05
