@@ -248,3 +248,14 @@ def test_empty_results_and_unknown_schema_are_clear(tmp_path):
     (bad / "result.json").write_text(json.dumps({"schema": 99}))
     proc = run_bench("leaderboard", tmp_path / "bad", "--matrix", "descriptor,ff3d")
     assert proc.returncode == 2 and "unsupported result schema 99" in proc.stderr
+
+
+def test_where_seed_keeps_deterministic_runs(tmp_path):
+    out = tmp_path / "r"
+    _write(out, "ours", "d", "f", "synthetic-indoor", "q", 0, *_errors(1))
+    _write(out, "ours", "d", "f", "synthetic-indoor", "q", 1, *_errors(2))
+    _write(out, "vpr-ff3d", "d", "f", "synthetic-indoor", "q", None, *_errors(3))
+    proc = run_bench("plot", "errors", out, "--where", "seed=0", "-o", tmp_path / "e.svg")
+    assert proc.returncode == 0, proc.stderr
+    svg = (tmp_path / "e.svg").read_text()
+    assert "vpr-ff3d" in svg and "ours" in svg

@@ -203,7 +203,8 @@ def _results(paths: Sequence[str], where: dict[str, str] | None = None) -> list:
         for k in (where or {}):
             if k not in row:
                 raise UserError(f"--where {k}: no such field; fields: {', '.join(sorted(row))}")
-        if all(str(row[k]) == v for k, v in (where or {}).items()):
+        # a deterministic run (seed None) is the same run for every seed, so it matches any --where seed=N
+        if all(str(row[k]) == v or (k == "seed" and row[k] is None) for k, v in (where or {}).items()):
             out.append(r)
     if not out:
         raise UserError("no runs match the filter")
