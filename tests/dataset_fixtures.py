@@ -287,3 +287,37 @@ def write_robotcar_traversal(root: Path, date: str, n: int = 25, *, t0: int = 14
         (root / "rtk" / date).mkdir(parents=True)
         (root / "rtk" / date / "rtk.csv").write_text("\n".join(lines_rtk) + "\n")
     return ts[have], enu[have]
+
+
+# ------------------------------------------------------------------------------------- NetVLAD .mat
+def write_netvlad_mat(model, path: Path, mean=(122.7, 114.9, 101.6)) -> None:
+    """A MatConvNet-style ``net`` struct (as netvlad_tf_open exports Pitts30K_struct.mat): ``net.layers`` cells
+    (VGG16 convs S×S×IN×OUT with biases, ReLUs, pools; L2 at 29; NetVLAD at 30 with score D×K and *negated*
+    centres; intra-norm and L2 at 31–32; whitening at 33 as 1×1×IN×OUT), ``net.meta.normalization.averageImage``."""
+    import torch
+    from scipy.io import savemat
+
+    def cell(*arrays):
+        c = np.empty(len(arrays), dtype=object)
+        for i, a in enumerate(arrays):
+            c[i] = a
+        return c
+
+    layers = np.empty(34, dtype=object)
+    for i, m in enumerate(model.backbone):
+        if isinstance(m, torch.nn.Conv2d):
+            w = m.weight.detach().numpy().transpose(2, 3, 1, 0)  # OUT×IN×S×S → S×S×IN×OUT
+            layers[i] = {"name": f"conv{i}", "type": "conv", "weights": cell(w, m.bias.detach().numpy())}
+        else:
+            layers[i] = {"name": f"{type(m).__name__.lower()}{i}", "type": "relu" if "ReLU" in type(m).__name__
+                         else "pool", "weights": cell()}
+    layers[29] = {"name": "preL2", "type": "normalize", "weights": cell()}
+    score = model.netvlad.score_proj.weight.detach().numpy()[:, :, 0].T          # D×K
+    centres = -model.netvlad.centers.detach().numpy()
+    layers[30] = {"name": "vlad:core", "type": "custom", "weights": cell(score, centres)}
+    layers[31] = {"name": "vlad:intranorm", "type": "normalize", "weights": cell()}
+    layers[32] = {"name": "postL2", "type": "normalize", "weights": cell()}
+    w = model.whiten.weight.detach().numpy().T[None, None]                          # 1×1×IN×OUT
+    layers[33] = {"name": "WPCA", "type": "conv", "weights": cell(w, model.whiten.bias.detach().numpy())}
+    savemat(str(path), {"net": {"layers": layers, "meta": {"normalization": {
+        "averageImage": np.array(mean, np.float32).reshape(1, 1, 3)}}}})

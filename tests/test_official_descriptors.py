@@ -112,3 +112,37 @@ def test_without_weights_one_clear_message_before_any_work(tmp_path):
     assert not (tmp_path / "r").exists()
     listing = run_bench("weights", "list", env={"TOPOBENCH_WEIGHTS": str(tmp_path)})
     assert listing.returncode == 0 and "cosplace2048" in listing.stdout and "not found" in listing.stdout
+
+
+def test_netvlad_architecture_and_mat_loading(tmp_path):
+    from tests.dataset_fixtures import write_netvlad_mat
+    from topobench.plugins.descriptors.official import build_netvlad, load_netvlad_mat
+
+    assert _params(build_netvlad(whiten_dim=None)) / 1e6 == pytest.approx(14.78, abs=0.006)
+    assert 14.78e6 + 32768 * 4096 + 4096 == pytest.approx(149.0e6, rel=1e-3)  # the reference's whitened count
+    keys = build_netvlad(whiten_dim=8).state_dict()
+    convs = sorted({int(k.split(".")[1]) for k in keys if k.startswith("backbone.")})
+    assert convs == [0, 2, 5, 7, 10, 12, 14, 17, 19, 21, 24, 26, 28]
+    assert keys["netvlad.score_proj.weight"].shape == (64, 512, 1) and keys["netvlad.centers"].shape == (512, 64)
+    torch.manual_seed(3)
+    src = build_netvlad(whiten_dim=8).eval()
+    write_netvlad_mat(src, tmp_path / "Pitts30K_struct.mat")
+    torch.manual_seed(4)
+    dst = build_netvlad(whiten_dim=8).eval()
+    mean = load_netvlad_mat(dst, tmp_path / "Pitts30K_struct.mat")
+    np.testing.assert_allclose(mean, [122.7, 114.9, 101.6], atol=1e-4)
+    for k, v in src.state_dict().items():
+        assert torch.equal(v, dst.state_dict()[k]), k
+    x = torch.randn(1, 3, 64, 80)
+    with torch.inference_mode():
+        assert torch.allclose(src(x), dst(x)) and dst(x).shape == (1, 8)
+    with pytest.raises(UserError, match="whitening"):
+        load_netvlad_mat(build_netvlad(whiten_dim=16), tmp_path / "Pitts30K_struct.mat")
+
+
+def test_netvlad_preprocessing_is_rgb_255_minus_the_mean(tmp_path):
+    (tmp_path / "Pitts30K_struct.mat").write_bytes(b"")  # only located here, never loaded
+    d = OfficialDescriptor("netvlad", weights=str(tmp_path / "Pitts30K_struct.mat"))
+    x = d.preprocess([np.full((4, 6, 3), 200, np.uint8)])
+    np.testing.assert_allclose(x[0, :, 0, 0].numpy(), 200 - d.rgb_mean, atol=1e-4)
+    assert d.dim == 4096 and x.shape == (1, 3, 4, 6)  # any size

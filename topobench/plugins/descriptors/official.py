@@ -2,12 +2,13 @@
 ``reference/descriptors.md`` §2 with the official checkpoints' parameter names, so the published files load
 **strictly** (no code copied; MixVPR has no licence file, so it is written from its description).
 
-Families here: ImRet (``imret``: cirtorch ResNet-101 GeM + learned whitening, the paper's ALLOM descriptor),
+Families here: NetVLAD (``netvlad``: VGG16 + NetVLAD + PCA whitening to 4096, from the MatConvNet ``.mat``),
+ImRet (``imret``: cirtorch ResNet-101 GeM + learned whitening, the paper's ALLOM descriptor),
 CosPlace (``cosplace128`` … ``cosplace2048``), EigenPlaces (``eigenplaces128/256/512/2048``),
 MixVPR (``mixvpr128``, ``mixvpr512`` — the paper's default —, ``mixvpr4096``); all on a ResNet-50 with
 torchvision's module names, built with random init (nothing is downloaded). Preprocessing: ImageNet
 normalisation; CosPlace/EigenPlaces at full resolution, MixVPR resized to 320×320 (bicubic, as its demo).
-Not yet here (open work): NetVLAD, ImRet, AnyLoc, CricaVPR, MegaLoc, BoQ, SALAD.
+Not yet here (open work): AnyLoc, CricaVPR, MegaLoc, BoQ, SALAD.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import numpy as np
 from topobench.harness.specs import Descriptor
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
-__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_preset", "OfficialDescriptor", "PRESETS",
+__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_netvlad", "load_netvlad_mat", "build_preset",
+           "OfficialDescriptor", "PRESETS",
            "MIXVPR_SHAPES"]
 
 MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
@@ -173,6 +175,103 @@ def build_imret(depth: int = 101, whiten: bool = True):
     return ImRet()
 
 
+VGG16_CONVS = (0, 2, 5, 7, 10, 12, 14, 17, 19, 21, 24, 26, 28)
+
+
+def build_netvlad(clusters: int = 64, whiten_dim: int | None = 4096):
+    """NetVLAD (hloc's PyTorch form of the MatConvNet model): ``backbone`` = VGG16 ``features`` up to conv5_3
+    before its ReLU (keys ``backbone.{0,2,5,…,28}``), per-location L2, ``netvlad`` (``score_proj`` 1×1 Conv1d
+    without bias, ``centers`` D × K), soft assignment over K, residual sums, intra-normalisation, L2, then the
+    optional PCA-whitening ``whiten`` Linear(D·K, whiten_dim) and L2."""
+    import torch
+    from torch import nn
+    from torch.nn import functional as F
+
+    cfg = [64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512]
+    layers: list[nn.Module] = []
+    cin = 3
+    for v in cfg:
+        if v == "M":
+            layers.append(nn.MaxPool2d(2, 2))
+        else:
+            layers += [nn.Conv2d(cin, v, 3, padding=1), nn.ReLU(inplace=True)]
+            cin = v
+    layers = layers[:-1]  # conv5_3 pre-activation
+
+    class VLAD(nn.Module):
+        def __init__(self, dim: int = 512) -> None:
+            super().__init__()
+            self.score_proj = nn.Conv1d(dim, clusters, 1, bias=False)
+            self.centers = nn.Parameter(torch.empty(dim, clusters).normal_(0, 0.1))
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            b = x.size(0)
+            desc = F.normalize(x.view(b, x.size(1), -1), dim=1)                  # B × D × N
+            assign = F.softmax(self.score_proj(desc), dim=1)                      # B × K × N
+            resid = desc.unsqueeze(2) - self.centers.unsqueeze(0).unsqueeze(-1)   # B × D × K × N
+            vlad = (resid * assign.unsqueeze(1)).sum(-1)                          # B × D × K
+            return F.normalize(F.normalize(vlad, dim=1).view(b, -1), dim=1)
+
+    class NetVLAD(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.backbone = nn.Sequential(*layers)
+            self.netvlad = VLAD()
+            self.whiten = nn.Linear(512 * clusters, whiten_dim) if whiten_dim else None
+
+        def forward(self, x):
+            v = self.netvlad(self.backbone(x))
+            return v if self.whiten is None else F.normalize(self.whiten(v), dim=1)
+
+    return NetVLAD()
+
+
+def load_netvlad_mat(model, path) -> np.ndarray:
+    """Load a MatConvNet NetVLAD (``Pitts30K_struct.mat``, ``TokyoTM_struct.mat``: ``net.layers`` cells, exported
+    by netvlad_tf_open) into :func:`build_netvlad`'s model as hloc does: conv weights S×S×IN×OUT → OUT×IN×S×S in
+    layer order, layer 30 = NetVLAD (score D×K → K×D×1, centres **negated**), layer 33 = whitening (1×1×IN×OUT →
+    OUT×IN, bias). Returns the RGB mean (0–255) of ``meta.normalization.averageImage``."""
+    import torch
+    from scipy.io import loadmat
+
+    from topobench.harness.errors import UserError
+
+    try:
+        net = loadmat(str(path), struct_as_record=False, squeeze_me=True)["net"]
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is a user-facing error
+        raise UserError(f"cannot read {path} as a MatConvNet NetVLAD struct: {type(exc).__name__}: {exc}") from None
+    mat_layers = list(net.layers)
+    if len(mat_layers) < 31:
+        raise UserError(f"{path}: {len(mat_layers)} layers; expected VGG16 convs, NetVLAD at 30, whitening at 33")
+    convs = [m for m in model.backbone if isinstance(m, torch.nn.Conv2d)]
+    mat_convs = [layer for layer in mat_layers[:30] if getattr(layer, "type", "") == "conv"]
+    if len(mat_convs) != len(convs):
+        raise UserError(f"{path}: {len(mat_convs)} conv layers before the NetVLAD layer, the model has {len(convs)}")
+    with torch.no_grad():
+        for conv, layer in zip(convs, mat_convs, strict=True):
+            w, b = layer.weights
+            w = torch.from_numpy(np.ascontiguousarray(np.asarray(w, np.float32).transpose(3, 2, 0, 1)))
+            if tuple(w.shape) != tuple(conv.weight.shape):
+                raise UserError(f"{path}: conv layer {layer.name!r} has shape {tuple(w.shape)}, expected "
+                                f"{tuple(conv.weight.shape)}")
+            conv.weight.copy_(w)
+            conv.bias.copy_(torch.from_numpy(np.asarray(b, np.float32).reshape(-1)))
+        score, centres = mat_layers[30].weights
+        model.netvlad.score_proj.weight.copy_(torch.from_numpy(np.asarray(score, np.float32).T[:, :, None].copy()))
+        model.netvlad.centers.copy_(torch.from_numpy(-np.asarray(centres, np.float32)))
+        if model.whiten is not None:
+            if len(mat_layers) < 34:
+                raise UserError(f"{path}: no whitening layer 33 (use the unwhitened preset)")
+            w, b = mat_layers[33].weights
+            w = np.asarray(w, np.float32).reshape(-1, np.asarray(w).shape[-1]).T
+            if w.shape != tuple(model.whiten.weight.shape):
+                raise UserError(f"{path}: whitening {w.shape}, expected {tuple(model.whiten.weight.shape)}")
+            model.whiten.weight.copy_(torch.from_numpy(np.ascontiguousarray(w)))
+            model.whiten.bias.copy_(torch.from_numpy(np.asarray(b, np.float32).reshape(-1)))
+    mean = np.asarray(net.meta.normalization.averageImage, np.float64)
+    return mean.reshape(-1, 3).mean(0)
+
+
 def build_mixvpr(dim: int = 512, in_channels: int = 1024, in_hw: int = 20, mix_depth: int = 4, mlp_ratio: int = 1):
     """MixVPR: ``backbone.model`` = ResNet-50 cropped after layer3 (1024 × 20 × 20 at 320²), ``aggregator`` =
     ``mix_depth`` feature mixers over the flattened spatial axis (LayerNorm → Linear → ReLU → Linear, residual;
@@ -240,6 +339,9 @@ def _specs() -> dict[str, dict[str, Any]]:
         out[f"mixvpr{dim}"] = {"family": "mixvpr", "dim": dim, "weights": WeightSpec(
             f"mixvpr{dim}", f, "Google Drive links in the README of github.com/amaralibey/MixVPR",
             "no licence file (all rights reserved unless the authors say otherwise)")}
+    out["netvlad"] = {"family": "netvlad", "dim": 4096, "weights": WeightSpec(
+        "netvlad", "Pitts30K_struct.mat", "https://cvg-data.inf.ethz.ch/hloc/netvlad/Pitts30K_struct.mat "
+        "(Arandjelović et al.'s VGG16 NetVLAD, Pitts30k, converted by netvlad_tf_open)", "MIT")}
     out["imret"] = {"family": "imret", "dim": 2048, "weights": WeightSpec(
         "imret", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
         "http://cmp.felk.cvut.cz/cnnimageretrieval/data/networks/retrieval-SfM-120k/"
@@ -257,6 +359,8 @@ def build_preset(name: str):
         return build_mixvpr(spec["dim"])
     if spec["family"] == "imret":
         return build_imret()
+    if spec["family"] == "netvlad":
+        return build_netvlad(whiten_dim=spec["dim"])
     return build_cosplace(spec["dim"])
 
 
@@ -281,6 +385,7 @@ class OfficialDescriptor(Descriptor):
         self.resize = (320, 320) if self.family == "mixvpr" else (tuple(resize) if resize else None)
         self.mean, self.std = MEAN, STD  # ImRet: replaced by its checkpoint's meta mean/std on load
         self.max_side = 1024 if self.family == "imret" else None
+        self.rgb_mean = np.array([123.68, 116.78, 103.94])  # NetVLAD: replaced by the file's averageImage
         self._model = None
         self._sha: str | None = None
         require_weights(self.spec, weights)  # fail before any work, with where to put the file
@@ -294,7 +399,13 @@ class OfficialDescriptor(Descriptor):
 
             model = self.build()
             path = require_weights(self.spec, self.weights)
-            self._sha = load_strict(model, path, self.spec)
+            if self.family == "netvlad" and path.suffix == ".mat":
+                from topobench.plugins.weights import sha256_of
+
+                self._sha = sha256_of(path)
+                self.rgb_mean = load_netvlad_mat(model, path)
+            else:
+                self._sha = load_strict(model, path, self.spec)
             if self.family == "imret":
                 meta = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
                 self.mean = tuple(meta.get("mean", MEAN))
@@ -316,7 +427,10 @@ class OfficialDescriptor(Descriptor):
                 f = self.max_side / max(im.shape[:2])
                 im = cv2.resize(im, (round(im.shape[1] * f), round(im.shape[0] * f)), interpolation=cv2.INTER_AREA)
             arr.append(im)
-        x = torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float() / 255.0
+        x = torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float()
+        if self.family == "netvlad":  # RGB 0–255 minus the mean image, std 1
+            return x - torch.tensor(self.rgb_mean, dtype=torch.float32).view(1, 3, 1, 1)
+        x = x / 255.0
         return (x - torch.tensor(self.mean).view(1, 3, 1, 1)) / torch.tensor(self.std).view(1, 3, 1, 1)
 
     def describe(self, images: list[np.ndarray]) -> np.ndarray:
