@@ -472,7 +472,12 @@ def cmd_weights(args: argparse.Namespace) -> int:
         sha = sha256_of(path)
         check = "-" if not spec.sha256 else ("ok" if sha == spec.sha256 else "MISMATCH")
         try:
-            load_strict(build_preset(n), path, spec)
+            if path.suffix == ".mat":
+                from topobench.plugins.descriptors.official import load_netvlad_mat
+
+                load_netvlad_mat(build_preset(n), path)
+            else:
+                load_strict(build_preset(n), path, spec)
             loads = "strict load ok"
         except UserError as exc:
             loads, bad = f"FAILS: {exc}", bad + 1
