@@ -8,6 +8,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _session_cache(tmp_path_factory):
+    """The session's cache for module- and session-scoped fixtures too (they run before any function-scoped
+    fixture: without this, their ``bench`` subprocesses used ~/.cache/topobench, whose older entries made a
+    fixture's results differ from a test's in the last bits)."""
+    os.environ["TOPOBENCH_CACHE"] = str(tmp_path_factory.getbasetemp() / "cache")
+    yield
+
+
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
     """Every test gets the shared session cache unless it sets its own (keeps the user's cache clean)."""
