@@ -138,12 +138,28 @@ def weighted_mean(
         mu = np.array([w @ p[:, 0], w @ p[:, 1], theta])
     else:
         mu = _as(init).astype(np.float64).copy()
+    px, py, pt = p[:, 0], p[:, 1], p[:, 2]
+    mx, my, mt = (float(v) for v in mu)
     for _ in range(max_iter):
-        step = w @ log(between(mu, p))
-        mu = compose(mu, exp(step))
-        if float(step @ step) < tol:
+        # step = w · log(μ⁻¹ ⊕ x_i), fused (no intermediate pose arrays): t = R_μᵀ (p − p_μ), φ = wrap(θ − θ_μ)
+        c, s = np.cos(mt), np.sin(mt)
+        dx, dy = px - mx, py - my
+        tx, ty = c * dx + s * dy, c * dy - s * dx
+        phi = (pt - mt + np.pi) % (2.0 * np.pi) - np.pi
+        a, b = _v_coeffs(phi)
+        det = a * a + b * b
+        sx, sy, sp = w @ ((a * tx + b * ty) / det), w @ ((a * ty - b * tx) / det), w @ phi
+        # μ ← μ ⊕ exp(step), on scalars
+        if abs(sp) < 1e-6:
+            ea, eb = 1.0 - sp * sp / 6.0, sp / 2.0 - sp**3 / 24.0
+        else:
+            ea, eb = np.sin(sp) / sp, (1.0 - np.cos(sp)) / sp
+        ex, ey = ea * sx - eb * sy, eb * sx + ea * sy
+        mx, my = mx + c * ex - s * ey, my + s * ex + c * ey
+        mt = (mt + sp + np.pi) % (2.0 * np.pi) - np.pi
+        if sx * sx + sy * sy + sp * sp < tol:
             break
-    return mu
+    return np.array([mx, my, mt])
 
 
 def tangent_covariance(
