@@ -17,7 +17,7 @@ def _params(m):
 
 @pytest.mark.parametrize("preset,millions", [("cosplace2048", 27.70), ("cosplace128", 23.77), ("eigenplaces512", 24.56),
                                              ("mixvpr128", 9.90), ("mixvpr512", 10.09), ("mixvpr4096", 10.88),
-                                             ("imret", 46.70)])
+                                             ("imret", 46.70), ("boq", 23.84)])
 def test_parameter_counts_match_the_reference(preset, millions):
     assert _params(build_preset(preset)) / 1e6 == pytest.approx(millions, abs=0.006)
 
@@ -146,3 +146,19 @@ def test_netvlad_preprocessing_is_rgb_255_minus_the_mean(tmp_path):
     x = d.preprocess([np.full((4, 6, 3), 200, np.uint8)])
     np.testing.assert_allclose(x[0, :, 0, 0].numpy(), 200 - d.rgb_mean, atol=1e-4)
     assert d.dim == 4096 and x.shape == (1, 3, 4, 6)  # any size
+
+
+def test_boq_keys_shape_and_input_size(tmp_path):
+    m = build_preset("boq").eval()
+    keys = m.state_dict()
+    assert {k.split(".")[2] for k in keys if k.startswith("backbone.net.")} == {"0", "1", "4", "5", "6"}
+    for part in ("proj_c", "norm_input", "fc", "boqs.0.encoder", "boqs.1.queries", "boqs.0.self_attn", "boqs.1.norm_q",
+                 "boqs.0.cross_attn", "boqs.1.norm_out"):
+        assert any(k.startswith(f"aggregator.{part}") for k in keys), part
+    assert keys["aggregator.boqs.0.queries"].shape == (1, 64, 512) and keys["aggregator.fc.weight"].shape == (32, 128)
+    with torch.inference_mode():
+        y = m(torch.randn(2, 3, 96, 96))
+    assert y.shape == (2, 16384) and torch.allclose(y.norm(dim=1), torch.ones(2), atol=1e-5)
+    (tmp_path / "resnet50_16384.pth").write_bytes(b"")  # located only
+    d = OfficialDescriptor("boq", weights=str(tmp_path / "resnet50_16384.pth"))
+    assert d.preprocess([np.zeros((240, 320, 3), np.uint8)]).shape == (1, 3, 384, 384)

@@ -2,13 +2,14 @@
 ``reference/descriptors.md`` §2 with the official checkpoints' parameter names, so the published files load
 **strictly** (no code copied; MixVPR has no licence file, so it is written from its description).
 
-Families here: NetVLAD (``netvlad``: VGG16 + NetVLAD + PCA whitening to 4096, from the MatConvNet ``.mat``),
-ImRet (``imret``: cirtorch ResNet-101 GeM + learned whitening, the paper's ALLOM descriptor),
-CosPlace (``cosplace128`` … ``cosplace2048``), EigenPlaces (``eigenplaces128/256/512/2048``),
-MixVPR (``mixvpr128``, ``mixvpr512`` — the paper's default —, ``mixvpr4096``); all on a ResNet-50 with
-torchvision's module names, built with random init (nothing is downloaded). Preprocessing: ImageNet
-normalisation; CosPlace/EigenPlaces at full resolution, MixVPR resized to 320×320 (bicubic, as its demo).
-Not yet here (open work): AnyLoc, CricaVPR, MegaLoc, BoQ, SALAD.
+Families here: BoQ (``boq``: ResNet-50 + Bag-of-Queries, 16384-d, 384² bicubic), NetVLAD (``netvlad``:
+VGG16 + NetVLAD + PCA whitening to 4096, from the MatConvNet ``.mat``), ImRet (``imret``: cirtorch ResNet-101
+GeM + learned whitening, the paper's ALLOM descriptor), CosPlace (``cosplace128`` … ``cosplace2048``),
+EigenPlaces (``eigenplaces128/256/512/2048``), MixVPR (``mixvpr128``, ``mixvpr512`` — the paper's default —,
+``mixvpr4096``); ResNets with torchvision's module names, built with random init (nothing is downloaded).
+Preprocessing: ImageNet normalisation (NetVLAD: RGB 0–255 minus its mean image); CosPlace/EigenPlaces at full
+resolution, MixVPR 320² and BoQ 384² (bicubic), ImRet longer side ≤ 1024.
+Not yet here (open work): AnyLoc, CricaVPR, MegaLoc, SALAD, BoQ-DINOv2 (all on DINOv2).
 """
 
 from __future__ import annotations
@@ -20,9 +21,8 @@ import numpy as np
 from topobench.harness.specs import Descriptor
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
-__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_netvlad", "load_netvlad_mat", "build_preset",
-           "OfficialDescriptor", "PRESETS",
-           "MIXVPR_SHAPES"]
+__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_netvlad", "build_boq_resnet50",
+           "load_netvlad_mat", "build_preset", "OfficialDescriptor", "PRESETS", "MIXVPR_SHAPES"]
 
 MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 MIXVPR_SHAPES = {128: (64, 2), 512: (256, 2), 4096: (1024, 4)}   # dim → (out_channels, out_rows)
@@ -173,6 +173,76 @@ def build_imret(depth: int = 101, whiten: bool = True):
             return v if self.whiten is None else F.normalize(self.whiten(v), dim=1)
 
     return ImRet()
+
+
+def build_boq_resnet50(n_queries: int = 64, n_blocks: int = 2, proj_dim: int = 512, out_rows: int = 32):
+    """BoQ (Bag-of-Queries) on ResNet-50: ``backbone.net`` = conv1 … layer3 (keys ``backbone.net.{0,1,4,5,6}``),
+    ``aggregator``: ``proj_c`` 3×3 conv 1024 → 512, flatten, ``norm_input`` LayerNorm, ``boqs`` = 2 blocks
+    (``encoder`` TransformerEncoderLayer with nhead = dim/64, feed-forward 4×, dropout 0; 64 learned ``queries``;
+    query self-attention + ``norm_q``; cross-attention of the queries over the features + ``norm_out``), the 128
+    query outputs concatenated, ``fc`` Linear 128 → 32 over the query axis, flatten (512 × 32 = 16384), L2. The
+    official forward returns ``(descriptor, attentions)``; this one returns the descriptor. The order inside a
+    block (residual self-attention, then its norm; cross-attention, then its norm) follows the reference's
+    description [inferred where it is terse]."""
+    import torch
+    from torch import nn
+    from torch.nn import functional as F
+
+    r = build_resnet(50, drop_layer4=True)
+    heads = proj_dim // 64
+
+    class Backbone(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.net = nn.Sequential(r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3)
+
+        def forward(self, x):
+            return self.net(x)
+
+    class Block(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.encoder = nn.TransformerEncoderLayer(proj_dim, heads, 4 * proj_dim, dropout=0.0, batch_first=True)
+            self.queries = nn.Parameter(torch.randn(1, n_queries, proj_dim))
+            self.self_attn = nn.MultiheadAttention(proj_dim, heads, batch_first=True)
+            self.norm_q = nn.LayerNorm(proj_dim)
+            self.cross_attn = nn.MultiheadAttention(proj_dim, heads, batch_first=True)
+            self.norm_out = nn.LayerNorm(proj_dim)
+
+        def forward(self, x):
+            x = self.encoder(x)
+            q = self.queries.repeat(x.size(0), 1, 1)
+            q = self.norm_q(q + self.self_attn(q, q, q, need_weights=False)[0])
+            out = self.norm_out(self.cross_attn(q, x, x, need_weights=False)[0])
+            return x, out
+
+    class Aggregator(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.proj_c = nn.Conv2d(r.out_channels, proj_dim, 3, padding=1)
+            self.norm_input = nn.LayerNorm(proj_dim)
+            self.boqs = nn.ModuleList([Block() for _ in range(n_blocks)])
+            self.fc = nn.Linear(n_blocks * n_queries, out_rows)
+
+        def forward(self, x):
+            x = self.norm_input(self.proj_c(x).flatten(2).permute(0, 2, 1))   # B × N × 512
+            outs = []
+            for block in self.boqs:
+                x, out = block(x)
+                outs.append(out)
+            out = self.fc(torch.cat(outs, dim=1).permute(0, 2, 1))           # B × 512 × 32
+            return F.normalize(out.flatten(1), p=2, dim=-1)
+
+    class BoQ(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.backbone = Backbone()
+            self.aggregator = Aggregator()
+
+        def forward(self, x):
+            return self.aggregator(self.backbone(x))
+
+    return BoQ()
 
 
 VGG16_CONVS = (0, 2, 5, 7, 10, 12, 14, 17, 19, 21, 24, 26, 28)
@@ -342,6 +412,9 @@ def _specs() -> dict[str, dict[str, Any]]:
     out["netvlad"] = {"family": "netvlad", "dim": 4096, "weights": WeightSpec(
         "netvlad", "Pitts30K_struct.mat", "https://cvg-data.inf.ethz.ch/hloc/netvlad/Pitts30K_struct.mat "
         "(Arandjelović et al.'s VGG16 NetVLAD, Pitts30k, converted by netvlad_tf_open)", "MIT")}
+    out["boq"] = {"family": "boq", "dim": 16384, "weights": WeightSpec(
+        "boq", "resnet50_16384.pth",
+        "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/resnet50_16384.pth", "MIT")}
     out["imret"] = {"family": "imret", "dim": 2048, "weights": WeightSpec(
         "imret", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
         "http://cmp.felk.cvut.cz/cnnimageretrieval/data/networks/retrieval-SfM-120k/"
@@ -361,6 +434,8 @@ def build_preset(name: str):
         return build_imret()
     if spec["family"] == "netvlad":
         return build_netvlad(whiten_dim=spec["dim"])
+    if spec["family"] == "boq":
+        return build_boq_resnet50()
     return build_cosplace(spec["dim"])
 
 
@@ -382,7 +457,8 @@ class OfficialDescriptor(Descriptor):
         self.batch_size = int(batch_size)
         self._device = device
         # MixVPR's linear layers are tied to a 20 × 20 map: 320 × 320 input; the others run at full resolution
-        self.resize = (320, 320) if self.family == "mixvpr" else (tuple(resize) if resize else None)
+        fixed = {"mixvpr": (320, 320), "boq": (384, 384)}  # MixVPR: Linear sizes tied to 20×20; BoQ: its eval size
+        self.resize = fixed.get(self.family) or (tuple(resize) if resize else None)
         self.mean, self.std = MEAN, STD  # ImRet: replaced by its checkpoint's meta mean/std on load
         self.max_side = 1024 if self.family == "imret" else None
         self.rgb_mean = np.array([123.68, 116.78, 103.94])  # NetVLAD: replaced by the file's averageImage
