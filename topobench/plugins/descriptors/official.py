@@ -22,7 +22,7 @@ from topobench.harness.specs import Descriptor
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
 __all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_netvlad", "build_boq_resnet50",
-           "load_netvlad_mat", "build_preset", "OfficialDescriptor", "PRESETS", "MIXVPR_SHAPES"]
+           "resnet_trunk", "load_netvlad_mat", "build_preset", "OfficialDescriptor", "PRESETS", "MIXVPR_SHAPES"]
 
 MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 MIXVPR_SHAPES = {128: (64, 2), 512: (256, 2), 4096: (1024, 4)}   # dim → (out_channels, out_rows)
@@ -108,6 +108,15 @@ def build_resnet(depth: int = 50, drop_layer4: bool = False):
     return ResNet()
 
 
+def resnet_trunk(r):
+    """A ResNet's ``children()[:-2]`` as one ``nn.Sequential`` (indices 0 conv1, 1 bn1, 2 relu, 3 maxpool,
+    4–7 layer1–4; layer4 left out when the model dropped it): the layout CosPlace, ImRet and BoQ checkpoints use."""
+    from torch import nn
+
+    return nn.Sequential(*[m for m in (r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3, r.layer4)
+                           if m is not None])
+
+
 def _modules():
     import torch
     from torch import nn
@@ -142,7 +151,7 @@ def build_cosplace(dim: int, depth: int = 50):
     class Net(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.backbone = nn.Sequential(r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3, r.layer4)
+            self.backbone = resnet_trunk(r)
             self.aggregation = nn.Sequential(L2Norm(), GeM(), nn.Flatten(), nn.Linear(r.out_channels, dim), L2Norm())
 
         def forward(self, x):
@@ -164,7 +173,7 @@ def build_imret(depth: int = 101, whiten: bool = True):
     class ImRet(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.features = nn.Sequential(r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3, r.layer4)
+            self.features = resnet_trunk(r)
             self.pool = GeM()
             self.whiten = nn.Linear(r.out_channels, r.out_channels) if whiten else None
 
@@ -194,7 +203,7 @@ def build_boq_resnet50(n_queries: int = 64, n_blocks: int = 2, proj_dim: int = 5
     class Backbone(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.net = nn.Sequential(r.conv1, r.bn1, r.relu, r.maxpool, r.layer1, r.layer2, r.layer3)
+            self.net = resnet_trunk(r)
 
         def forward(self, x):
             return self.net(x)
