@@ -116,13 +116,12 @@ def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[s
         row["queries"] = cell["n_queries"]
         row["seeds"] = max(n_seeds.values())
         row["incomplete"] = len(set(n_seeds.values())) > 1
+        sel = [r for r in recs if (*(r.get(b) for b in by), r["dataset"]) == gkey] if latency or ci is not None else []
         if latency:
-            sel = [r for r in recs if (*(r.get(b) for b in by), r["dataset"]) == gkey]
             row["ff3d_cached"] = any(int(r.get("ff3d_cache_hits") or 0) > 0 for r in sel)
         if ci is not None:
             from topobench.leaderboard.stats import bootstrap_cell
 
-            sel = [r for r in recs if (*(r.get(b) for b in by), r["dataset"]) == gkey]
             bounds = bootstrap_cell(sel, level=ci, n_boot=n_boot,
                                     rng=rng if rng is not None else np.random.default_rng(0))
             for k, (lo, hi) in bounds.items():

@@ -117,6 +117,25 @@ def resnet_trunk(r):
                            if m is not None])
 
 
+def _chain(**parts):
+    """An ``nn.Module`` whose named children run in order: keeps a checkpoint's key prefixes (``backbone.``,
+    ``aggregator.``, ``backbone.net.``, …) without a wrapper class per model."""
+    from torch import nn
+
+    class Chain(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            for name, module in parts.items():
+                setattr(self, name, module)
+
+        def forward(self, x):
+            for module in self.children():
+                x = module(x)
+            return x
+
+    return Chain()
+
+
 def _modules():
     import torch
     from torch import nn
@@ -148,16 +167,8 @@ def build_cosplace(dim: int, depth: int = 50):
     L2Norm, GeM = _modules()
     r = build_resnet(depth)
 
-    class Net(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.backbone = resnet_trunk(r)
-            self.aggregation = nn.Sequential(L2Norm(), GeM(), nn.Flatten(), nn.Linear(r.out_channels, dim), L2Norm())
-
-        def forward(self, x):
-            return self.aggregation(self.backbone(x))
-
-    return Net()
+    return _chain(backbone=resnet_trunk(r),
+                  aggregation=nn.Sequential(L2Norm(), GeM(), nn.Flatten(), nn.Linear(r.out_channels, dim), L2Norm()))
 
 
 def build_imret(depth: int = 101, whiten: bool = True):
@@ -200,14 +211,6 @@ def build_boq_resnet50(n_queries: int = 64, n_blocks: int = 2, proj_dim: int = 5
     r = build_resnet(50, drop_layer4=True)
     heads = proj_dim // 64
 
-    class Backbone(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.net = resnet_trunk(r)
-
-        def forward(self, x):
-            return self.net(x)
-
     class Block(nn.Module):
         def __init__(self) -> None:
             super().__init__()
@@ -242,19 +245,7 @@ def build_boq_resnet50(n_queries: int = 64, n_blocks: int = 2, proj_dim: int = 5
             out = self.fc(torch.cat(outs, dim=1).permute(0, 2, 1))           # B × 512 × 32
             return F.normalize(out.flatten(1), p=2, dim=-1)
 
-    class BoQ(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.backbone = Backbone()
-            self.aggregator = Aggregator()
-
-        def forward(self, x):
-            return self.aggregator(self.backbone(x))
-
-    return BoQ()
-
-
-VGG16_CONVS = (0, 2, 5, 7, 10, 12, 14, 17, 19, 21, 24, 26, 28)
+    return _chain(backbone=_chain(net=resnet_trunk(r)), aggregator=Aggregator())
 
 
 def build_netvlad(clusters: int = 64, whiten_dim: int | None = 4096):
@@ -362,14 +353,6 @@ def build_mixvpr(dim: int = 512, in_channels: int = 1024, in_hw: int = 20, mix_d
     out_channels, out_rows = MIXVPR_SHAPES[dim]
     hw = in_hw * in_hw
 
-    class Backbone(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.model = build_resnet(50, drop_layer4=True)
-
-        def forward(self, x):
-            return self.model(x)
-
     class Mixer(nn.Module):
         def __init__(self) -> None:
             super().__init__()
@@ -392,16 +375,7 @@ def build_mixvpr(dim: int = 512, in_channels: int = 1024, in_hw: int = 20, mix_d
             x = self.row_proj(x)                                         # B × out_channels × out_rows
             return F.normalize(x.flatten(1), p=2, dim=-1)
 
-    class MixVPR(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.backbone = Backbone()
-            self.aggregator = Aggregator()
-
-        def forward(self, x):
-            return self.aggregator(self.backbone(x))
-
-    return MixVPR()
+    return _chain(backbone=_chain(model=build_resnet(50, drop_layer4=True)), aggregator=Aggregator())
 
 
 def _specs() -> dict[str, dict[str, Any]]:
