@@ -22,7 +22,7 @@ from typing import Any
 
 from topobench.harness.errors import UserError
 from topobench.harness.runner import RunSpec
-from topobench.harness.scheduler import GridReport, log_name, shared_stage_specs
+from topobench.harness.scheduler import GridReport, finished_runs, log_name, shared_stage_specs
 
 __all__ = ["run_grid_ray", "check_address"]
 
@@ -49,12 +49,12 @@ def _stage(kind: str, spec: RunSpec, arg: str | None, cache_kw: dict[str, Any], 
     from topobench.harness import scheduler
 
     scheduler._init(cache_kw, threads)
-    with tempfile.TemporaryDirectory(prefix="topobench-ray-") as tmp:
-        if kind == "fit":
-            scheduler._prepare_fit(spec)
-        elif kind == "descriptors":
-            scheduler._prepare_descriptors(spec, arg or "")
-        else:
+    if kind == "fit":
+        scheduler._prepare_fit(spec)
+    elif kind == "descriptors":
+        scheduler._prepare_descriptors(spec, arg or "")
+    else:
+        with tempfile.TemporaryDirectory(prefix="topobench-ray-") as tmp:
             scheduler._prepare_map(spec, tmp)
 
 
@@ -83,23 +83,15 @@ def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str,
         import ray
     except ImportError:
         raise UserError("--executor ray needs the optional extra: pip install 'topobench[ray]'") from None
-    from topobench.harness.results import find_existing, publish_result, read_result
-    from topobench.harness.runner import planned_run
+    from topobench.harness.results import publish_result
 
     if address:
         check_address(address)
     report = GridReport()
     logs = Path(out_dir) / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
-    todo = []
-    for s in specs:
-        existing = None if rerun else find_existing(out_dir, planned_run(s))
-        if existing is not None:
-            report.done.append(read_result(existing))
-        else:
-            todo.append(s)
-    if report.done:
-        line(f"  {len(report.done)} run(s) already finished in {out_dir} (resume; --rerun forces)")
+    report.done, todo_idx = finished_runs(specs, out_dir, rerun, line)
+    todo = [specs[i] for i in todo_idx]
     if not todo:
         return report
 

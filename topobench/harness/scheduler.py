@@ -136,6 +136,25 @@ def log_name(spec: RunSpec) -> str:
     return spec.label().replace(" / ", "_").replace(" ", "-").replace(":", "-")
 
 
+def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Callable[[str], None] = print
+                  ) -> tuple[list[Any], list[int]]:
+    """Resume: the stored results of the runs already finished in ``out_dir`` (same config hash) and the
+    indices of the runs still to do; with ``rerun`` nothing counts as finished."""
+    from topobench.harness.results import find_existing, read_result
+    from topobench.harness.runner import planned_run
+
+    done, todo = [], []
+    for i, s in enumerate(specs):
+        existing = None if rerun else find_existing(out_dir, planned_run(s))
+        if existing is not None:
+            done.append(read_result(existing))
+        else:
+            todo.append(i)
+    if done:
+        line(f"  {len(done)} run(s) already finished in {out_dir} (resume; --rerun forces)")
+    return done, todo
+
+
 def shared_stage_specs(specs: Sequence[RunSpec], datasets: dict[str, Any] | None = None
                        ) -> tuple[list[RunSpec], list[tuple[RunSpec, str]], list[RunSpec]]:
     """The shared stages of a grid: one spec per descriptor state to fit (descriptor, dataset, config), one
@@ -174,19 +193,8 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     logs.mkdir(parents=True, exist_ok=True)
 
     # resume: finished runs (same config hash) are skipped here, without starting a process for them
-    from topobench.harness.results import find_existing
-    from topobench.harness.runner import planned_run
-
-    todo = []
-    for i, s in enumerate(specs):
-        existing = None if rerun else find_existing(out_dir, planned_run(s))
-        if existing is not None:
-            report.done.append(read_result(existing))
-        else:
-            todo.append(i)
-    if len(todo) < len(specs):
-        line(f"  {len(specs) - len(todo)} run(s) already finished in {out_dir} (resume; --rerun forces)")
-    n_skipped = len(specs) - len(todo)
+    report.done, todo = finished_runs(specs, out_dir, rerun, line)
+    n_skipped = len(report.done)
 
     # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, in parallel
     fits, seqs, maps = shared_stage_specs([specs[i] for i in todo], datasets)
