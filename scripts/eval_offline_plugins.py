@@ -5,6 +5,7 @@ descriptor, and for one query + 9 nearby map views (within 3 m), the success rat
 and yaw error of ``opencv-sfm`` after robust Sim(2) alignment to the references' true poses.
 
     python scripts/eval_offline_plugins.py --dataset synthetic-indoor [--descriptors densevlad,effnet-gem]
+        [--ff3d-set robust=ransac]
 """
 
 import argparse
@@ -26,6 +27,7 @@ def main():
     ap.add_argument("--descriptors", default="densevlad,effnet-gem")
     ap.add_argument("--sfm-frames", type=int, default=40)
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--ff3d-set", action="append", default=[], help="KEY=VALUE for opencv-sfm, e.g. robust=ransac")
     args = ap.parse_args()
     reg = get_registry()
     ds = reg.create("dataset", args.dataset)
@@ -34,7 +36,7 @@ def main():
     mp = np.concatenate([s.poses for s in maps])
     mf = [f for s in maps for f in s.frames]
     tol_d = 2.0 if ds.tolerances[0] < 1 else 20.0
-    for name in args.descriptors.split(","):
+    for name in [n for n in args.descriptors.split(",") if n]:
         kw = {}
         for s in args.set:
             k, v = s.split("=")
@@ -55,7 +57,7 @@ def main():
         print(f"{name:12s} descriptors {time.perf_counter() - t0:.1f} s")
     if args.sfm_frames <= 0:
         return
-    ff3d = reg.create("ff3d", "opencv-sfm")
+    ff3d = reg.create("ff3d", "opencv-sfm", **dict(kv.split("=", 1) for kv in args.ff3d_set))
     radius = 3.0 if ds.tolerances[0] < 1 else 30.0
     for q in ds.query_sequences()[:3] + [maps[1]]:
         others = [i for i, f in enumerate(mf) if f.image_path.parent != q.frames[0].image_path.parent]

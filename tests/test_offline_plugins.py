@@ -80,17 +80,24 @@ def test_effnet_missing_weights_is_a_clear_error(tmp_path, registry):
     assert status({"weights": str(tmp_path / "nope.pth")}).startswith("needs weights")
 
 
-def test_opencv_sfm_conformance(views, registry):
+@pytest.mark.parametrize("robust", ["usac", "ransac"])
+def test_opencv_sfm_conformance(views, registry, robust):
     images, poses, K = views
-    model = registry.create("ff3d", "opencv-sfm")
+    model = registry.create("ff3d", "opencv-sfm", robust=robust)
+    assert model.fingerprint["robust"] == robust
     check_ff3d(model, images, poses, np.repeat(K[None], len(images), 0))
     # deterministic whatever the call order and cache state
     a = model.infer(images, K).poses
-    other = registry.create("ff3d", "opencv-sfm")
+    other = registry.create("ff3d", "opencv-sfm", robust=robust)
     other.infer(images[::-1], K)
     b = other.infer(images, K).poses
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
     np.testing.assert_allclose(np.nan_to_num(a), np.nan_to_num(b), atol=1e-9)
+
+
+def test_opencv_sfm_unknown_estimator_is_refused(registry):
+    with pytest.raises(ValueError, match="robust must be one of"):
+        registry.create("ff3d", "opencv-sfm", robust="magic")
 
 
 @pytest.mark.parametrize("case", ["grey", "black", "one", "sizes"])

@@ -3,7 +3,8 @@
 Per image: Gaussian blur (σ ≈ 1) and a 1–99 % percentile contrast stretch, RootSIFT (contrast threshold
 0.02, the strongest ``max_features``). The query (image 0) is matched to every other view (dense
 descriptor-matrix matching, ratio 0.8 + mutual check); the initial pair is the query and the view whose
-essential-matrix inliers (RANSAC, 1 px) give the best support × median triangulation angle among the
+essential-matrix inliers (USAC: SPRT-verified sampling with local optimisation, 1 px; classical RANSAC
+with ``robust="ransac"``) give the best support × median triangulation angle among the
 ``init_candidates`` views with the most matches; its inliers are triangulated; every other view is
 registered by PnP (SQPNP-RANSAC, 3 px, ≥ 15 inliers) against those points, found through its matches to
 either view of the initial pair.
@@ -43,11 +44,17 @@ class _Features:
 class OpenCVSfM(FF3DModel):
     default_conf: dict[str, Any] = {"max_features": 1000, "ratio": 0.8, "essential_px": 1.0, "pnp_px": 3.0,
                                     "min_inliers": 15, "min_views": 3, "min_angle_deg": 1.0,
-                                    "init_candidates": 4, "input_size": [320, 240], "cache_size": 4096}
+                                    "init_candidates": 4, "input_size": [320, 240], "cache_size": 4096,
+                                    "robust": "usac"}
+    #: essential-matrix estimators. USAC (OpenCV's ``USAC_DEFAULT``: SPRT model verification and
+    #: local optimisation) is ≈ 8× faster than the classical 1000-iteration RANSAC on this plugin's
+    #: calls (median 43 correspondences) and finds as many inliers on average; see the note on issue 6.
+    ROBUST = {"usac": cv2.USAC_DEFAULT, "ransac": cv2.RANSAC}
 
     def __init__(self, max_features: int = 1000, ratio: float = 0.8, essential_px: float = 1.0,
                  pnp_px: float = 3.0, min_inliers: int = 15, min_views: int = 3, min_angle_deg: float = 1.0,
-                 init_candidates: int = 4, input_size: list[int] | None = None, cache_size: int = 4096) -> None:
+                 init_candidates: int = 4, input_size: list[int] | None = None, cache_size: int = 4096,
+                 robust: str = "usac") -> None:
         self.name = "opencv-sfm"
         self.max_features = int(max_features)
         self.ratio = float(ratio)
@@ -58,6 +65,9 @@ class OpenCVSfM(FF3DModel):
         self.min_angle = np.radians(min_angle_deg)
         self.init_candidates = int(init_candidates)
         self.input_size = tuple(input_size or (320, 240))
+        if robust not in self.ROBUST:
+            raise ValueError(f"opencv-sfm: robust must be one of {sorted(self.ROBUST)}, got {robust!r}")
+        self.robust = robust
         self._sift = cv2.SIFT_create(nfeatures=self.max_features, contrastThreshold=0.02)
         self._cache: OrderedDict[str, _Features] = OrderedDict()
         self._cache_size = int(cache_size)
@@ -67,7 +77,7 @@ class OpenCVSfM(FF3DModel):
         return {"name": self.name, "input_size": list(self.input_size), "max_features": self.max_features,
                 "ratio": self.ratio, "essential_px": self.essential_px, "pnp_px": self.pnp_px,
                 "min_inliers": self.min_inliers, "min_views": self.min_views,
-                "init_candidates": self.init_candidates, "code": 1}
+                "init_candidates": self.init_candidates, "robust": self.robust, "code": 1}
 
     # ---------------------------------------------------------------------------------------- features
     def features(self, image: np.ndarray, key: str | None = None) -> _Features:
@@ -202,7 +212,8 @@ class OpenCVSfM(FF3DModel):
         nb = cv2.undistortPoints(pb.reshape(-1, 1, 2), Kb, None).reshape(-1, 2)
         f = 0.5 * (Ka[0, 0] + Kb[0, 0])
         try:
-            E, mask = cv2.findEssentialMat(na, nb, np.eye(3), cv2.RANSAC, 0.999, self.essential_px / f)
+            E, mask = cv2.findEssentialMat(na, nb, np.eye(3), self.ROBUST[self.robust], 0.999,
+                                           self.essential_px / f, maxIters=1000)
         except cv2.error:
             return None
         if E is None or E.shape != (3, 3) or mask is None or mask.sum() < self.min_inliers:
