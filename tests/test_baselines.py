@@ -5,7 +5,7 @@ import pytest
 
 from topobench.geometry import se2
 from topobench.plugins.methods.allom import LocalModel, em_places, fit_local_model
-from topobench.plugins.methods.vpr_ff3d import retrieve
+from topobench.plugins.methods.vpr_ff3d import retrieve, unit_rows
 
 
 def _two_places(rng, n=120):
@@ -67,3 +67,6 @@ def test_retrieval_returns_true_nearest_neighbours():
     sim = (m / np.linalg.norm(m, axis=1, keepdims=True)) @ (q / np.linalg.norm(q))
     np.testing.assert_array_equal(retrieve(m, q, 9), np.argsort(-sim, kind="stable")[:9])
     assert len(retrieve(m[:4], q, 9)) == 4
+    # the pre-normalised path (one normalisation per map, not per query) returns the same neighbours
+    np.testing.assert_array_equal(retrieve(unit_rows(m), q, 9, normalized=True), retrieve(m, q, 9))
+    np.testing.assert_allclose(np.linalg.norm(unit_rows(m), axis=1), 1.0)

@@ -20,13 +20,21 @@ from topobench.localization.images import decode_image
 from topobench.localization.metric import observe
 from topobench.localization.topomap import load_npz, save_npz
 
-__all__ = ["VprFF3D", "ImageMap", "retrieve"]
+__all__ = ["VprFF3D", "ImageMap", "retrieve", "unit_rows"]
 
 
-def retrieve(map_desc: np.ndarray, q: np.ndarray, k: int) -> np.ndarray:
-    """Indices of the ``k`` most cosine-similar map descriptors, best first (ties by index)."""
-    m = np.asarray(map_desc, np.float64)
-    m = m / (np.linalg.norm(m, axis=1, keepdims=True) + 1e-12)
+def unit_rows(desc: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit L2 norm (float64): cosine similarity becomes a dot product."""
+    m = np.asarray(desc, np.float64)
+    return m / (np.linalg.norm(m, axis=1, keepdims=True) + 1e-12)
+
+
+def retrieve(map_desc: np.ndarray, q: np.ndarray, k: int, normalized: bool = False) -> np.ndarray:
+    """Indices of the ``k`` most cosine-similar map descriptors, best first (ties by index).
+
+    ``normalized=True`` says ``map_desc`` already has unit rows (:func:`unit_rows`), so a localization loop
+    normalises the map once instead of once per query."""
+    m = np.asarray(map_desc, np.float64) if normalized else unit_rows(map_desc)
     qq = np.asarray(q, np.float64)
     sim = m @ (qq / (np.linalg.norm(qq) + 1e-12))
     k = min(k, len(sim))
@@ -71,6 +79,7 @@ class VprFF3D(Method):
     name = "vpr-ff3d"
     uses_ff3d = True
     stochastic = False
+    cost_hint = 2.0   # an FF3D call with K = 9 full-size references on every frame
     keeps_images = True
     map_type = ImageMap
     config_sections = ("references", "alignment")
@@ -91,10 +100,12 @@ class VprFF3D(Method):
             raise ValueError("method 'vpr-ff3d' needs an FF3D model")
         cfg = context.config
         k = int(cfg["references"]["k"])
+        with context.timer("references"):
+            unit_desc = unit_rows(m.desc)
         for q in query_stream:
             diag: dict[str, Any] = {}
             with context.timer("references"):
-                refs = retrieve(m.desc, q.descriptor, k)
+                refs = retrieve(unit_desc, q.descriptor, k, normalized=True)
                 imgs = [q.image] + [m.image(int(r)) for r in refs]
             diag["references"] = refs.tolist()
             diag["n_references"] = len(refs)
