@@ -185,3 +185,14 @@ def test_ray_executor_gives_the_local_executor_results(killed_grid, tmp_path):
     again = run_bench("run", "--executor", "ray", "--workers", "2", "--method", "vpr-ff3d,allom", *TINY,
                       "--out", out, env=env)
     assert again.returncode == 0 and "2 run(s) already finished" in again.stderr
+
+
+def test_costliest_runs_start_first_and_ties_keep_the_grid_order():
+    from topobench.harness.runner import RunSpec
+    from topobench.harness.scheduler import costliest_first
+
+    specs = [RunSpec(m, "densevlad", None if m == "allom" else "opencv-sfm", "synthetic-indoor", "night", seed, {})
+             for m, seed in [("allom", 0), ("ours", 0), ("vpr-ff3d", None), ("ours", 1), ("no-such-method", 0)]]
+    # vpr-ff3d (hint 2) first; ours (1) and the unloadable method (1 by default) in grid order; allom (0.1) last
+    assert costliest_first(specs, range(len(specs))) == [2, 1, 3, 4, 0]
+    assert costliest_first(specs, [3, 0]) == [3, 0]

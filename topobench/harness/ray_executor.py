@@ -22,7 +22,7 @@ from typing import Any
 
 from topobench.harness.errors import UserError
 from topobench.harness.runner import RunSpec
-from topobench.harness.scheduler import GridReport, finished_runs, log_name, shared_stage_specs
+from topobench.harness.scheduler import GridReport, costliest_first, finished_runs, log_name, shared_stage_specs
 
 __all__ = ["run_grid_ray", "check_address"]
 
@@ -91,7 +91,7 @@ def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str,
     logs = Path(out_dir) / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
     report.done, todo_idx = finished_runs(specs, out_dir, rerun, line)
-    todo = [specs[i] for i in todo_idx]
+    todo = [specs[i] for i in costliest_first(specs, todo_idx)]
     if not todo:
         return report
 

@@ -20,7 +20,7 @@ from typing import Any
 from topobench.harness.errors import UserError
 from topobench.harness.runner import RunSpec
 
-__all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs"]
+__all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs", "costliest_first"]
 
 
 @dataclass
@@ -174,6 +174,22 @@ def shared_stage_specs(specs: Sequence[RunSpec], datasets: dict[str, Any] | None
     return list(groups.values()), seqs, list(maps.values())
 
 
+def costliest_first(specs: Sequence[RunSpec], todo: Sequence[int]) -> list[int]:
+    """``todo`` ordered by the methods' ``cost_hint``, costliest first (stable: ties keep the grid's order);
+    a method that cannot be loaded keeps hint 1 (its run reports the error)."""
+    from topobench.harness.registry import get_registry
+
+    reg, hint = get_registry(), {}
+    for i in todo:
+        name = specs[i].method
+        if name not in hint:
+            try:
+                hint[name] = float(getattr(reg.get("method", name).load(), "cost_hint", 1.0))
+            except Exception:  # noqa: BLE001 - scheduling must not fail on a broken plugin
+                hint[name] = 1.0
+    return sorted(todo, key=lambda i: -hint[specs[i].method])
+
+
 def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
              gpus: Sequence[str] = (), retries: int = 1, rerun: bool = False,
              line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None) -> GridReport:
@@ -218,7 +234,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
                     line(f"  map stage failed ({type(exc).__name__}: {exc}); its runs will report it")
         line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")
 
-    queue = list(todo)
+    queue = costliest_first(specs, todo)
     attempts = [0] * len(specs)
     free_gpus = list(gpus)
     running: dict[int, tuple[Any, str, str | None]] = {}

@@ -259,6 +259,9 @@ class Method(abc.ABC):
     stochastic: bool = True
     #: Whether its deployable map keeps reference images (leaderboard underlines the smallest such map).
     keeps_images: bool = True
+    #: Relative cost of one run (scheduling hint only: costlier runs start first, so a grid's last minutes
+    #: are not one long run with the other workers idle).
+    cost_hint: float = 1.0
     #: The DeployableMap subclass ``localize`` expects (used to load the saved map back).
     map_type: type[DeployableMap]
 

@@ -216,6 +216,7 @@ class Allom(Method):
     name = "allom"
     uses_ff3d = False
     stochastic = True
+    cost_hint = 0.1   # no FF3D: a few seconds per run
     keeps_images = False
     map_type = AllomMap
     config_sections = ("allom",)
