@@ -162,3 +162,50 @@ def test_boq_keys_shape_and_input_size(tmp_path):
     (tmp_path / "resnet50_16384.pth").write_bytes(b"")  # located only
     d = OfficialDescriptor("boq", weights=str(tmp_path / "resnet50_16384.pth"))
     assert d.preprocess([np.zeros((240, 320, 3), np.uint8)]).shape == (1, 3, 384, 384)
+
+
+# one preset per architecture family; weights = a random-init state dict in the family's file format
+_CONFORMANCE = ["cosplace128", "mixvpr128", "imret", "boq", "salad", "megaloc", "cricavpr", "boq-dinov2",
+                pytest.param("netvlad", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("preset", _CONFORMANCE)
+def test_each_family_passes_the_plugin_conformance_check(tmp_path, preset):
+    from topobench.testing import check_descriptor, rendered_view_set
+
+    torch.manual_seed(0)
+    state = build_preset(preset).state_dict()
+    path = tmp_path / PRESETS[preset]["weights"].filename
+    if path.suffix == ".safetensors":   # MegaLoc's published format
+        from safetensors.torch import save_file
+
+        save_file({k: v.contiguous() for k, v in state.items()}, str(path))
+    else:
+        path = path.with_suffix(".pth") if path.suffix == ".mat" else path
+        torch.save(state, path)
+    d = OfficialDescriptor(preset, weights=str(path), device="cpu", batch_size=2)
+    images = rendered_view_set(3)[0]
+    out = check_descriptor(d, images, batch_invariant=preset != "cricavpr")   # CricaVPR: batch-dependent by design
+    assert out.shape == (3, PRESETS[preset]["dim"])
+    assert d.fingerprint["weights_sha256"] and (preset != "cricavpr" or d.fingerprint["batch_size"] == 2)
+
+
+def test_anyloc_conformance_on_a_small_vit(tmp_path):
+    """AnyLoc's loading and describing path (backbone file + vocabulary file, crop to multiples of 14) on a
+    ViT-S/14 read at block 5 — the ViT-g/14 itself is 1.1 B parameters (counted on the meta device elsewhere)."""
+    from topobench.plugins.descriptors.dinov2 import build_anyloc
+    from topobench.testing import check_descriptor, rendered_view_set
+
+    class SmallAnyLoc(OfficialDescriptor):
+        def build(self):
+            return build_anyloc("vits14", layer=5, clusters=32)
+
+    torch.manual_seed(0)
+    model = build_anyloc("vits14", layer=5, clusters=32)
+    torch.save(model.backbone.state_dict(), tmp_path / "backbone.pth")
+    torch.save(torch.randn(32, 384), tmp_path / "centers.pt")
+    d = SmallAnyLoc("anyloc", weights=str(tmp_path / "backbone.pth"), centers=str(tmp_path / "centers.pt"),
+                    device="cpu")
+    d.dim = 32 * 384
+    out = check_descriptor(d, rendered_view_set(3)[0])
+    assert out.shape == (3, 32 * 384) and "+" in d.fingerprint["weights_sha256"]   # both files name the run

@@ -37,13 +37,17 @@ def _descriptors(registry: Registry) -> None:
 
 
 def _official_descriptors(registry: Registry) -> None:
-    from topobench.plugins.descriptors.official import PRESETS
+    from topobench.plugins.descriptors.official import PRESETS, anyloc_centers_spec
     from topobench.plugins.weights import weights_status
 
+    def anyloc_files(conf):
+        return [(anyloc_centers_spec(conf.get("domain") or "indoor"), "centers")]
+
     for name, spec in PRESETS.items():
+        extra = anyloc_files if spec["family"] == "anyloc" else None
         registry.add_descriptor(name, "topobench.plugins.descriptors.official:OfficialDescriptor",
-                                conf={"preset": name}, status=weights_status(spec["weights"]),
-                                description=f"{spec['family']} ResNet-50, {spec['dim']}-d (official weights: "
+                                conf={"preset": name}, status=weights_status(spec["weights"], extra),
+                                description=f"{spec['family']} {spec['backbone']}, {spec['dim']}-d (official weights: "
                                 f"{spec['weights'].filename})")
 
 

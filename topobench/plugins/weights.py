@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
 
-__all__ = ["WeightSpec", "weights_dir", "find_weights", "require_weights", "load_strict", "sha256_of",
+__all__ = ["WeightSpec", "weights_dir", "find_weights", "require_weights", "load_strict", "read_state", "sha256_of",
            "weights_status"]
 
 
@@ -45,21 +46,22 @@ def weights_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "topobench" / "weights"
 
 
-def find_weights(spec: WeightSpec, configured: str | None = None) -> Path | None:
+def find_weights(spec: WeightSpec, configured: str | None = None, key: str = "weights") -> Path | None:
     for p in spec.locations(configured):
         if p.is_file():
             return p
     if configured:
-        raise UserError(f"{spec.preset}: weights file {configured} (descriptor.weights) does not exist")
+        raise UserError(f"{spec.preset}: weights file {configured} (descriptor.{key}) does not exist")
     return None
 
 
-def require_weights(spec: WeightSpec, configured: str | None = None) -> Path:
-    """The weights file, or one clear error: which file, where to put it, where it is published."""
-    path = find_weights(spec, configured)
+def require_weights(spec: WeightSpec, configured: str | None = None, key: str = "weights") -> Path:
+    """The weights file, or one clear error: which file, where to put it, where it is published. ``key`` is
+    the config key that names the file directly (``descriptor.weights``; AnyLoc's centres: ``centers``)."""
+    path = find_weights(spec, configured, key)
     if path is None:
         raise UserError(f"{spec.preset} needs its weights {spec.filename}: put it in "
-                        f"{weights_dir() / spec.preset}/ (or pass --set descriptor.weights=PATH); it is published at "
+                        f"{weights_dir() / spec.preset}/ (or pass --set descriptor.{key}=PATH); it is published at "
                         f"{spec.source} ({spec.licence})")
     return path
 
@@ -72,15 +74,20 @@ def sha256_of(path: Path) -> str:
     return h.hexdigest()
 
 
-def weights_status(spec: WeightSpec):
-    """A registry status probe for a preset: "ready" or "needs weights: …"."""
+def weights_status(spec: WeightSpec, extra: Callable[[dict[str, Any]], list[tuple[WeightSpec, str]]] | None = None):
+    """A registry status probe for a preset: "ready" or "needs weights: …". ``extra`` lists further files a
+    configuration needs (spec, config key), e.g. AnyLoc's vocabulary of the configured domain."""
 
     def status(conf: dict[str, Any]) -> str:
-        try:
-            path = find_weights(spec, conf.get("weights"))
-        except UserError as exc:
-            return f"needs weights: {exc}"
-        return "ready" if path is not None else f"needs weights: {spec.filename} in {weights_dir() / spec.preset}/"
+        needs = [(spec, "weights")] + (extra(conf) if extra else [])
+        for s, key in needs:
+            try:
+                path = find_weights(s, conf.get(key), key)
+            except UserError as exc:
+                return f"needs weights: {exc}"
+            if path is None:
+                return f"needs weights: {s.filename} in {weights_dir() / s.preset}/"
+        return "ready"
 
     return status
 
@@ -96,20 +103,39 @@ def _unwrap(state: Any) -> dict[str, Any]:
     return state
 
 
-def load_strict(model, path: Path, spec: WeightSpec | None = None, verify: bool = True) -> str:
-    """Load ``path`` into ``model`` strictly (after unwrapping); returns the file's sha256. A known published
-    checksum that does not match is an error (``verify``); an unknown one is only reported by the caller."""
+def read_state(path: Path) -> Any:
+    """A weights file's content: ``torch.load(weights_only=True)``, or safetensors for ``*.safetensors``
+    (optional extra ``megaloc``)."""
     import torch
 
+    path = Path(path)
+    try:
+        if path.suffix == ".safetensors":
+            try:
+                from safetensors.torch import load_file
+            except ImportError:
+                raise UserError(f"{path} is a safetensors file: pip install 'topobench[megaloc]' "
+                                "(the safetensors package) to read it") from None
+            return load_file(str(path), device="cpu")
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except UserError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any unpickling error is a bad file for the user
+        raise UserError(f"cannot read weights {path}: {type(exc).__name__}: {exc}") from None
+
+
+def load_strict(model, path: Path, spec: WeightSpec | None = None, verify: bool = True,
+                remap: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> str:
+    """Load ``path`` into ``model`` strictly (after unwrapping and the optional ``remap`` of a known older key
+    layout); returns the file's sha256. A known published checksum that does not match is an error
+    (``verify``); an unknown one is only reported by the caller."""
     sha = sha256_of(path)
     if verify and spec is not None and spec.sha256 and sha != spec.sha256:
         raise UserError(f"{path}: sha256 {sha[:12]}… does not match the published {spec.sha256[:12]}… of "
                         f"{spec.filename} ({spec.source})")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling error is a bad file for the user
-        raise UserError(f"cannot read weights {path}: {type(exc).__name__}: {exc}") from None
-    state = _unwrap(state)
+    state = _unwrap(read_state(path))
+    if remap is not None:
+        state = remap(state)
     own = model.state_dict()
     missing = [k for k in own if k not in state]
     unexpected = [k for k in state if k not in own]

@@ -9,7 +9,8 @@ EigenPlaces (``eigenplaces128/256/512/2048``), MixVPR (``mixvpr128``, ``mixvpr51
 ``mixvpr4096``); ResNets with torchvision's module names, built with random init (nothing is downloaded).
 Preprocessing: ImageNet normalisation (NetVLAD: RGB 0–255 minus its mean image); CosPlace/EigenPlaces at full
 resolution, MixVPR 320² and BoQ 384² (bicubic), ImRet longer side ≤ 1024.
-Not yet here (open work): AnyLoc, CricaVPR, MegaLoc, SALAD, BoQ-DINOv2 (all on DINOv2).
+On DINOv2 (``topobench.plugins.descriptors.dinov2``): SALAD (``salad``), MegaLoc (``megaloc``), CricaVPR
+(``cricavpr``), AnyLoc (``anyloc``: ViT-g/14 + a domain vocabulary), BoQ-DINOv2 (``boq-dinov2``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ import numpy as np
 from topobench.harness.specs import Descriptor
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
-__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_netvlad", "build_boq_resnet50",
+__all__ = ["build_resnet", "build_cosplace", "build_mixvpr", "build_netvlad", "build_boq_resnet50", "boq_aggregator",
+           "anyloc_centers_spec", "load_anyloc_centers", "FIXED_INPUT",
            "resnet_trunk", "load_netvlad_mat", "build_preset", "OfficialDescriptor", "PRESETS", "MIXVPR_SHAPES"]
 
 MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
@@ -195,20 +197,20 @@ def build_imret(depth: int = 101, whiten: bool = True):
     return ImRet()
 
 
-def build_boq_resnet50(n_queries: int = 64, n_blocks: int = 2, proj_dim: int = 512, out_rows: int = 32):
-    """BoQ (Bag-of-Queries) on ResNet-50: ``backbone.net`` = conv1 … layer3 (keys ``backbone.net.{0,1,4,5,6}``),
-    ``aggregator``: ``proj_c`` 3×3 conv 1024 → 512, flatten, ``norm_input`` LayerNorm, ``boqs`` = 2 blocks
-    (``encoder`` TransformerEncoderLayer with nhead = dim/64, feed-forward 4×, dropout 0; 64 learned ``queries``;
-    query self-attention + ``norm_q``; cross-attention of the queries over the features + ``norm_out``), the 128
-    query outputs concatenated, ``fc`` Linear 128 → 32 over the query axis, flatten (512 × 32 = 16384), L2. The
-    official forward returns ``(descriptor, attentions)``; this one returns the descriptor. The order inside a
-    block (residual self-attention, then its norm; cross-attention, then its norm) follows the reference's
-    description [inferred where it is terse]."""
+def boq_aggregator(in_channels: int = 1024, proj_dim: int = 512, n_queries: int = 64, n_blocks: int = 2,
+                   out_rows: int = 32):
+    """The Bag-of-Queries aggregator (keys ``aggregator.{proj_c,norm_input,boqs.{0,1}.{encoder,queries,self_attn,
+    norm_q,cross_attn,norm_out},fc}``): ``proj_c`` 3×3 conv ``in_channels`` → ``proj_dim``, flatten,
+    ``norm_input`` LayerNorm, ``n_blocks`` blocks (``encoder`` TransformerEncoderLayer with nhead = dim/64,
+    feed-forward 4×, dropout 0; ``n_queries`` learned ``queries``; query self-attention + ``norm_q``;
+    cross-attention of the queries over the features + ``norm_out``), the block outputs concatenated, ``fc``
+    Linear over the query axis to ``out_rows``, flatten (``proj_dim · out_rows``), L2. The order inside a block
+    (residual self-attention, then its norm; cross-attention, then its norm) follows the reference's description
+    [inferred where it is terse]."""
     import torch
     from torch import nn
     from torch.nn import functional as F
 
-    r = build_resnet(50, drop_layer4=True)
     heads = proj_dim // 64
 
     class Block(nn.Module):
@@ -231,21 +233,29 @@ def build_boq_resnet50(n_queries: int = 64, n_blocks: int = 2, proj_dim: int = 5
     class Aggregator(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.proj_c = nn.Conv2d(r.out_channels, proj_dim, 3, padding=1)
+            self.proj_c = nn.Conv2d(in_channels, proj_dim, 3, padding=1)
             self.norm_input = nn.LayerNorm(proj_dim)
             self.boqs = nn.ModuleList([Block() for _ in range(n_blocks)])
             self.fc = nn.Linear(n_blocks * n_queries, out_rows)
 
         def forward(self, x):
-            x = self.norm_input(self.proj_c(x).flatten(2).permute(0, 2, 1))   # B × N × 512
+            x = self.norm_input(self.proj_c(x).flatten(2).permute(0, 2, 1))   # B × N × proj_dim
             outs = []
             for block in self.boqs:
                 x, out = block(x)
                 outs.append(out)
-            out = self.fc(torch.cat(outs, dim=1).permute(0, 2, 1))           # B × 512 × 32
+            out = self.fc(torch.cat(outs, dim=1).permute(0, 2, 1))           # B × proj_dim × out_rows
             return F.normalize(out.flatten(1), p=2, dim=-1)
 
-    return _chain(backbone=_chain(net=resnet_trunk(r)), aggregator=Aggregator())
+    return Aggregator()
+
+
+def build_boq_resnet50():
+    """BoQ (Bag-of-Queries) on ResNet-50: ``backbone.net`` = conv1 … layer3 (keys ``backbone.net.{0,1,4,5,6}``)
+    → :func:`boq_aggregator` (1024 → 512, 512 × 32 = 16384-d). The official forward returns
+    ``(descriptor, attentions)``; this one returns the descriptor."""
+    r = build_resnet(50, drop_layer4=True)
+    return _chain(backbone=_chain(net=resnet_trunk(r)), aggregator=boq_aggregator(r.out_channels, 512))
 
 
 def build_netvlad(clusters: int = 64, whiten_dim: int | None = 4096):
@@ -402,9 +412,42 @@ def _specs() -> dict[str, dict[str, Any]]:
         "imret", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
         "http://cmp.felk.cvut.cz/cnnimageretrieval/data/networks/retrieval-SfM-120k/"
         "rSfM120k-tl-resnet101-gem-w-a155e54.pth", "MIT")}
+    # DINOv2 families (topobench.plugins.descriptors.dinov2)
+    out["salad"] = {"family": "salad", "dim": 8448, "weights": WeightSpec(
+        "salad", "dino_salad.ckpt", "https://github.com/serizba/salad/releases/download/v1.0.0/dino_salad.ckpt",
+        "GPL-3.0")}
+    out["megaloc"] = {"family": "megaloc", "dim": 8448, "weights": WeightSpec(
+        "megaloc", "model.safetensors", "https://huggingface.co/gberton/MegaLoc (model.safetensors; the older "
+        "https://github.com/gmberton/MegaLoc/releases/download/v1.0/megaloc.torch also loads)", "MIT")}
+    out["cricavpr"] = {"family": "cricavpr", "dim": 10752, "weights": WeightSpec(
+        "cricavpr", "CricaVPR.pth", "https://github.com/Lu-Feng/CricaVPR/releases/download/v1.0/CricaVPR.pth",
+        "MIT")}
+    out["anyloc"] = {"family": "anyloc", "dim": 49152, "weights": WeightSpec(
+        "anyloc", "dinov2_vitg14_pretrain.pth",
+        "https://dl.fbaipublicfiles.com/dinov2/dinov2_vitg14/dinov2_vitg14_pretrain.pth", "Apache-2.0")}
+    out["boq-dinov2"] = {"family": "boq-dinov2", "dim": 12288, "weights": WeightSpec(
+        "boq-dinov2", "dinov2_12288.pth",
+        "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/dinov2_12288.pth", "MIT")}
+    backbones = {"cosplace": "ResNet-50", "eigenplaces": "ResNet-50", "mixvpr": "ResNet-50 (to layer3)",
+                 "netvlad": "VGG16", "boq": "ResNet-50 (to layer3)", "imret": "ResNet-101", "salad": "DINOv2 ViT-B/14",
+                 "megaloc": "DINOv2 ViT-B/14", "cricavpr": "DINOv2 ViT-B/14 + adapters",
+                 "anyloc": "DINOv2 ViT-g/14 (block 31)", "boq-dinov2": "DINOv2 ViT-B/14"}
+    for spec in out.values():
+        spec["backbone"] = backbones[spec["family"]]
     return out
 
 
+def anyloc_centers_spec(domain: str) -> WeightSpec:
+    """AnyLoc's second file: the VLAD vocabulary of one domain (32 × 1536 cluster centres)."""
+    if domain not in ANYLOC_DOMAINS:
+        from topobench.harness.errors import UserError
+
+        raise UserError(f"anyloc domain {domain!r}: one of {', '.join(ANYLOC_DOMAINS)}")
+    name = f"dinov2_vitg14_l31_value_c32_{domain}_c_centers.pt"
+    return WeightSpec("anyloc", name, f"https://github.com/AnyLoc/DINO/releases/download/v1/{name}", "BSD-3-Clause")
+
+
+ANYLOC_DOMAINS = ("indoor", "urban", "aerial", "structured", "unstructured", "global")
 PRESETS = _specs()
 
 
@@ -419,17 +462,40 @@ def build_preset(name: str):
         return build_netvlad(whiten_dim=spec["dim"])
     if spec["family"] == "boq":
         return build_boq_resnet50()
+    if spec["family"] in ("salad", "megaloc", "cricavpr", "anyloc", "boq-dinov2"):
+        from topobench.plugins.descriptors import dinov2
+
+        return {"salad": dinov2.build_salad, "megaloc": dinov2.build_megaloc, "cricavpr": dinov2.build_cricavpr,
+                "anyloc": dinov2.build_anyloc, "boq-dinov2": dinov2.build_boq_dinov2}[spec["family"]]()
     return build_cosplace(spec["dim"])
 
 
+#: fixed network input (W, H) and interpolation per family (``reference/descriptors.md`` §2): MixVPR's linear
+#: layers are tied to a 20 × 20 map; BoQ evaluates at 384² (ResNet) / 322² (DINOv2), bicubic; SALAD's README
+#: evaluation at 322², bilinear; CricaVPR's region split assumes 224², bilinear. The others run at full
+#: resolution (MegaLoc resizes to multiples of 14 inside; AnyLoc centre-crops to them).
+FIXED_INPUT = {"mixvpr": ((320, 320), "cubic"), "boq": ((384, 384), "cubic"), "boq-dinov2": ((322, 322), "cubic"),
+               "salad": ((322, 322), "linear"), "cricavpr": ((224, 224), "linear")}
+#: CricaVPR's cross-image encoder makes a descriptor depend on its batch: the official evaluation batches 16
+CRICAVPR_BATCH = 16
+
+
 class OfficialDescriptor(Descriptor):
-    """One official preset (see :data:`PRESETS`): random-init architecture + strictly loaded weights."""
+    """One official preset (see :data:`PRESETS`): random-init architecture + strictly loaded weights.
 
-    default_conf: dict[str, Any] = {"preset": "mixvpr512", "weights": None, "batch_size": 8, "device": "auto",
-                                    "resize": None}
+    Batching: every family but CricaVPR is batch-independent (``batch_size`` only trades memory for speed).
+    CricaVPR attends across the images of a batch, so its policy is fixed and part of the fingerprint:
+    consecutive images in groups of ``batch_size`` (default 16, the official evaluation's), the last group
+    smaller — a sequence's descriptors are computed in frame order, so each frame's descriptor is determined by
+    its 16-frame block. AnyLoc needs a second file, the VLAD vocabulary of ``domain`` (``centers`` names it
+    directly)."""
 
-    def __init__(self, preset: str = "mixvpr512", weights: str | None = None, batch_size: int = 8,
-                 device: str = "auto", resize: list[int] | None = None) -> None:
+    default_conf: dict[str, Any] = {"preset": "mixvpr512", "weights": None, "batch_size": None, "device": "auto",
+                                    "resize": None, "domain": "indoor", "centers": None, "half": False}
+
+    def __init__(self, preset: str = "mixvpr512", weights: str | None = None, batch_size: int | None = None,
+                 device: str = "auto", resize: list[int] | None = None, domain: str = "indoor",
+                 centers: str | None = None, half: bool = False) -> None:
         from topobench.harness.errors import UserError
 
         if preset not in PRESETS:
@@ -437,17 +503,22 @@ class OfficialDescriptor(Descriptor):
         spec = PRESETS[preset]
         self.name, self.family, self.dim, self.spec = preset, spec["family"], spec["dim"], spec["weights"]
         self.weights = weights
-        self.batch_size = int(batch_size)
+        self.batch_size = int(batch_size) if batch_size else (CRICAVPR_BATCH if self.family == "cricavpr" else 8)
         self._device = device
-        # MixVPR's linear layers are tied to a 20 × 20 map: 320 × 320 input; the others run at full resolution
-        fixed = {"mixvpr": (320, 320), "boq": (384, 384)}  # MixVPR: Linear sizes tied to 20×20; BoQ: its eval size
-        self.resize = fixed.get(self.family) or (tuple(resize) if resize else None)
+        self.half = bool(half)   # fp16 autocast on CUDA (SALAD's README evaluates that way); ignored on CPU
+        fixed = FIXED_INPUT.get(self.family)
+        self.resize = fixed[0] if fixed else (tuple(resize) if resize else None)
+        self.interpolation = fixed[1] if fixed else "cubic"
         self.mean, self.std = MEAN, STD  # ImRet: replaced by its checkpoint's meta mean/std on load
-        self.max_side = 1024 if self.family == "imret" else None
+        self.max_side = 1024 if self.family in ("imret", "anyloc") else None
         self.rgb_mean = np.array([123.68, 116.78, 103.94])  # NetVLAD: replaced by the file's averageImage
         self._model = None
         self._sha: str | None = None
+        self.domain, self.centers = domain, centers
+        self.extra_specs = [anyloc_centers_spec(domain)] if self.family == "anyloc" else []
         require_weights(self.spec, weights)  # fail before any work, with where to put the file
+        for extra in self.extra_specs:
+            require_weights(extra, centers, key="centers")
 
     def build(self):
         return build_preset(self.name)
@@ -463,8 +534,14 @@ class OfficialDescriptor(Descriptor):
 
                 self._sha = sha256_of(path)
                 self.rgb_mean = load_netvlad_mat(model, path)
+            elif self.family == "anyloc":
+                self._sha = load_strict(model.backbone, path, self.spec) + "+" + load_anyloc_centers(
+                    model, require_weights(self.extra_specs[0], self.centers, key="centers"))
             else:
-                self._sha = load_strict(model, path, self.spec)
+                from topobench.plugins.descriptors.dinov2 import remap_megaloc_v1
+
+                self._sha = load_strict(model, path, self.spec,
+                                        remap=remap_megaloc_v1 if self.family == "megaloc" else None)
             if self.family == "imret":
                 meta = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
                 self.mean = tuple(meta.get("mean", MEAN))
@@ -474,17 +551,25 @@ class OfficialDescriptor(Descriptor):
         return self._model
 
     def preprocess(self, images: list[np.ndarray]):
-        """uint8 RGB → ImageNet-normalised float tensor (resized for MixVPR: bicubic 320 × 320)."""
+        """uint8 RGB → ImageNet-normalised float tensor, resized to the family's fixed input
+        (:data:`FIXED_INPUT`), or thumbnailed to a longer side ≤ 1024 (ImRet, AnyLoc), AnyLoc then centre-cropped
+        to multiples of 14; NetVLAD: RGB 0–255 minus its mean image."""
         import cv2
         import torch
 
         arr = []
         for im in images:
             if self.resize and (im.shape[1], im.shape[0]) != self.resize:
-                im = cv2.resize(im, self.resize, interpolation=cv2.INTER_CUBIC)
-            elif self.max_side and max(im.shape[:2]) > self.max_side:  # cirtorch: thumbnail, longer side 1024
+                shrink = self.resize[0] * self.resize[1] < im.shape[0] * im.shape[1]
+                interp = {"cubic": cv2.INTER_CUBIC, "linear": cv2.INTER_AREA if shrink else cv2.INTER_LINEAR}
+                im = cv2.resize(im, self.resize, interpolation=interp[self.interpolation])
+            elif self.max_side and max(im.shape[:2]) > self.max_side:  # thumbnail, longer side 1024
                 f = self.max_side / max(im.shape[:2])
                 im = cv2.resize(im, (round(im.shape[1] * f), round(im.shape[0] * f)), interpolation=cv2.INTER_AREA)
+            if self.family == "anyloc":  # AnyLoc's demo: centre crop to multiples of the 14-pixel patch
+                h, w = (im.shape[0] // 14) * 14, (im.shape[1] // 14) * 14
+                y0, x0 = (im.shape[0] - h) // 2, (im.shape[1] - w) // 2
+                im = im[y0:y0 + h, x0:x0 + w]
             arr.append(im)
         x = torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float()
         if self.family == "netvlad":  # RGB 0–255 minus the mean image, std 1
@@ -493,11 +578,15 @@ class OfficialDescriptor(Descriptor):
         return (x - torch.tensor(self.mean).view(1, 3, 1, 1)) / torch.tensor(self.std).view(1, 3, 1, 1)
 
     def describe(self, images: list[np.ndarray]) -> np.ndarray:
+        import contextlib
+
         import torch
 
         model = self._load()
         out = []
-        with torch.inference_mode():
+        amp = (torch.autocast("cuda", dtype=torch.float16) if self.half and self._dev.startswith("cuda")
+               else contextlib.nullcontext())
+        with torch.inference_mode(), amp:
             for i in range(0, len(images), self.batch_size):
                 d = model(self.preprocess(images[i:i + self.batch_size]).to(self._dev))
                 out.append(torch.nn.functional.normalize(d.float(), dim=1).cpu().numpy())
@@ -505,8 +594,32 @@ class OfficialDescriptor(Descriptor):
 
     @property
     def fingerprint(self) -> dict[str, Any]:
-        if self._sha is None:  # the file's content names the computation (before and after loading alike)
+        if self._sha is None:  # the files' content names the computation (before and after loading alike)
             from topobench.plugins.weights import sha256_of
 
             self._sha = sha256_of(require_weights(self.spec, self.weights))
-        return {"name": self.name, "dim": self.dim, "resize": self.resize, "weights_sha256": self._sha, "code": 1}
+            for extra in self.extra_specs:
+                self._sha += "+" + sha256_of(require_weights(extra, self.centers, key="centers"))
+        fp = {"name": self.name, "dim": self.dim, "resize": self.resize, "weights_sha256": self._sha, "code": 1}
+        if self.family == "cricavpr":
+            fp["batch_size"] = self.batch_size   # its descriptors depend on the batch
+        if self.half:
+            fp["half"] = True
+        return fp
+
+
+def load_anyloc_centers(model, path) -> str:
+    """AnyLoc's vocabulary file (``torch.load``: a ``clusters × D`` tensor) into ``model.centers``; its sha256."""
+    import torch
+
+    from topobench.harness.errors import UserError
+    from topobench.plugins.weights import read_state, sha256_of
+
+    c = read_state(path)
+    if isinstance(c, dict):  # tolerate {"c_centers": tensor} / {"centers": tensor}
+        c = next((v for v in c.values() if isinstance(v, torch.Tensor)), None)
+    if not isinstance(c, torch.Tensor) or tuple(c.shape) != tuple(model.centers.shape):
+        raise UserError(f"{path}: expected a {tuple(model.centers.shape)} tensor of cluster centres, got "
+                        f"{tuple(c.shape) if isinstance(c, torch.Tensor) else type(c).__name__}")
+    model.centers.copy_(c.float())
+    return sha256_of(path)
