@@ -283,6 +283,108 @@ def cmd_ablation(args: argparse.Namespace) -> int:
     return rc
 
 
+def cmd_aliasing(args: argparse.Namespace) -> int:
+    """The perceptual-aliasing case study (``sec:experiments:pa``): episodes from ground truth and global VPR
+    only, then ours and vpr-ff3d on the whole query, compared over the episode window."""
+    import numpy as np
+    from tabulate import tabulate
+
+    from topobench.harness.cache import Cache
+    from topobench.harness.config import parse_sets
+    from topobench.harness.registry import get_registry
+    from topobench.harness.runner import Resolved, RunSpec, compute_descriptors, fit_descriptor
+    from topobench.leaderboard import aliasing as A
+
+    registry = get_registry()
+    sets = parse_sets(args.set or [])
+    if args.data_root:
+        sets.setdefault("dataset.data_root", args.data_root)
+    res = Resolved(RunSpec("vpr-ff3d", args.descriptor, args.ff3d, args.dataset, "", None, sets), registry)
+    ds = res.entries["dataset"].create(**res.overrides["dataset"])
+    queries = {q.name: q for q in ds.query_sequences()}
+    if args.query not in queries:
+        raise UserError(f"--query {args.query!r}: {args.dataset} has queries {', '.join(queries)}")
+    query = queries[args.query]
+    k = int(args.k or res.core["references"]["k"])
+    tol = tuple(ds.tolerances)
+    cache = Cache(Path(args.cache_dir) if args.cache_dir else None)
+    desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
+    maps = ds.map_sequences()
+    print(f"aliasing: {args.dataset} query {args.query} ({len(query)} frames) vs map "
+          f"{'+'.join(m.name for m in maps)}; {args.descriptor} top-{k}; tolerance {tol[0]:g} m / {tol[1]:g}°",
+          file=sys.stderr)
+    fit_descriptor(desc, maps, cache)
+    map_desc = np.concatenate([compute_descriptors(desc, m, cache) for m in maps])
+    q_desc = compute_descriptors(desc, query, cache)
+    map_poses = np.concatenate([m.poses for m in maps])
+    flags = A.aliased_frames(map_poses, map_desc, query.poses, q_desc, k, tol, args.min_distance)
+    episodes = A.find_episodes(flags["aliased"], args.min_length, args.max_gap, args.context)
+    out = Path(args.out or f"results/aliasing-{args.dataset}-{args.query}")
+    out.mkdir(parents=True, exist_ok=True)
+    n_alias = int(flags["aliased"].sum())
+    lines = [f"# perceptual aliasing: {args.dataset}, query {args.query}", "",
+             f"Selected from ground truth and global VPR only ({args.descriptor}, top-{k} over the complete map, "
+             f"tolerance {tol[0]:g} m / {tol[1]:g}°): {n_alias} of {len(query)} frames have a map image within "
+             f"tolerance but none among the retrieved"
+             + (f" (and every retrieved image ≥ {args.min_distance:g} m away)" if args.min_distance > 0 else "")
+             + f"; {len(episodes)} episode(s) of ≥ {args.min_length} frames (gaps ≤ {args.max_gap} bridged).", ""]
+    if episodes:
+        lines += [tabulate([(e.start, e.end, e.length, e.n_aliased, f"{e.window[0]}–{e.window[1]}")
+                            for e in episodes], headers=["start", "end", "span", "aliased frames", "window"],
+                           tablefmt="github"), ""]
+    if not episodes:
+        (out / "aliasing.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+        print(f"no aliasing episode on this query: nothing to compare (wrote {out / 'aliasing.md'})")
+        return 1
+    ep = episodes[args.episode] if args.episode < len(episodes) else episodes[0]
+    run_args = argparse.Namespace(**{**vars(args), "method": "ours,vpr-ff3d", "out": str(out / "runs"),
+                                     "show_config": False, "no_cache": False, "overwrite": False, "rerun": False,
+                                     "retries": 1, "executor": "local", "quiet": args.quiet})
+    rc, results = _run(run_args, print_table=False)
+    results = [r for r in results if r.run["query"] == args.query and r.run["dataset"] == args.dataset]
+    if not any(r.run["method"] == "ours" for r in results) or not any(r.run["method"] == "vpr-ff3d" for r in results):
+        raise UserError("aliasing: the ours and vpr-ff3d runs did not both finish; see the messages above")
+    rows = A.summarise(results, ep)
+    lines += [f"## episode {ep.start}–{ep.end}, window {ep.window[0]}–{ep.window[1]}", "",
+              tabulate([(r["method"], r["runs"], r["frames"], f"{r['ep_median']:.3f}", f"{r['ep_p90']:.3f}",
+                         f"{r['eth_median']:.2f}") for r in rows],
+                       headers=["method", "runs", "frames", "e_p median [m]", "e_p P90 [m]", "e_θ median [°]"],
+                       tablefmt="github"),
+              "", "ours: the mean of the per-seed statistics.", ""]
+    curves: dict[str, list] = {}
+    for r in sorted(results, key=lambda r: (r.run["method"], r.run["seed"] or 0)):
+        f = r.frames
+        w = f[(f["index"] >= ep.window[0]) & (f["index"] <= ep.window[1])]
+        curves.setdefault(r.run["method"], []).append((w["index"].to_numpy(), w["e_p"].to_numpy(float)))
+    figs = [A.plot_window_errors(curves, ep, out / f"aliasing-errors.{sfx}",
+                                 title=f"{args.dataset} {args.query}: position error over the episode window")
+            for sfx in ("png", "svg")]
+    # the frame where vpr-ff3d's error is largest inside the episode, and the references each method chose
+    vpr = next(r for r in results if r.run["method"] == "vpr-ff3d").frames
+    in_ep = vpr[(vpr["index"] >= ep.start) & (vpr["index"] <= ep.end)]
+    worst = int(in_ep.loc[in_ep["e_p"].idxmax(), "index"])
+    frames_all = [f for m in maps for f in m.frames]
+    panel = {}
+    for r in sorted(results, key=lambda r: (r.run["method"] != "vpr-ff3d", r.run["seed"] or 0)):
+        label = r.run["method"] + ("" if r.run["seed"] is None else f" seed {r.run['seed']}")
+        if r.run["method"] == "ours" and any(k.startswith("ours") for k in panel):
+            continue  # one ours row (its first seed) keeps the figure legible
+        row = r.frames[r.frames["index"] == worst]
+        refs = [] if row.empty or not isinstance(row["references"].iloc[0], str) else \
+            [int(x) for x in row["references"].iloc[0].split(";") if x != ""]
+        caps = [f"{np.hypot(*(map_poses[j, :2] - query.poses[worst, :2])):.1f} m" for j in refs]
+        e = float(row["e_p"].iloc[0]) if not row.empty else float("nan")
+        panel[f"{label} (e_p {e:.2f} m)"] = ([frames_all[j].load_image() for j in refs], caps)
+    figs.append(A.plot_references(query.frames[worst].load_image(), panel, out / "aliasing-references.png",
+                                  title=f"frame {worst}: references (distance from the query's true pose)"))
+    lines += [f"worst frame (largest vpr-ff3d error in the episode): {worst}", "",
+              "figures: " + ", ".join(str(p) for p in figs)]
+    (out / "aliasing.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return rc
+
+
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     from topobench.harness.results import iter_results
     from topobench.leaderboard.table import leaderboard, matrix, render, render_matrix, results_frame, tolerance_note
@@ -582,6 +684,32 @@ def build_parser() -> argparse.ArgumentParser:
         ab.add_argument(flag)
     ab.set_defaults(func=cmd_ablation, no_cache=False, overwrite=False, rerun=False, retries=1, show_config=False,
                     quiet=False, executor="local")
+
+    al = sub.add_parser("aliasing", help="the perceptual-aliasing case study (episodes from VPR + ground truth)",
+                        description="Find perceptual-aliasing episodes without running any localization method "
+                        "(frames with a map image within tolerance of the true pose but none among the K globally "
+                        "retrieved), then run ours and vpr-ff3d on the whole query and compare them over the "
+                        "episode window (paper sec:experiments:pa). On COLD use --dataset cold-aliasing "
+                        "--query seq2_cloudy1 (map Seq2 cloudy2).")
+    al.add_argument("--dataset", default=DEFAULT_DATASET)
+    al.add_argument("--query", required=True, help="the query sequence to analyse")
+    al.add_argument("--descriptor", default=DEFAULT_DESCRIPTOR)
+    al.add_argument("--ff3d", default=DEFAULT_FF3D)
+    al.add_argument("--seeds", default="0,1,2", help="seeds of ours (default 0,1,2)")
+    al.add_argument("--k", type=int, help="retrieved references (default: the config's references.k, 9)")
+    al.add_argument("--min-length", type=int, default=3, help="shortest episode in frames (default 3)")
+    al.add_argument("--max-gap", type=int, default=2, help="non-aliased frames bridged inside an episode (default 2)")
+    al.add_argument("--context", type=int, default=20, help="frames of context each side of the episode (default 20)")
+    al.add_argument("--min-distance", type=float, default=0.0,
+                    help="stricter: every retrieved image also ≥ this many metres from the true pose (default 0: off)")
+    al.add_argument("--episode", type=int, default=0, help="which episode to analyse, longest first (default 0)")
+    al.add_argument("--set", action="append", metavar="KEY=VALUE")
+    al.add_argument("--out", help="output directory (default results/aliasing-<dataset>-<query>)")
+    al.add_argument("--workers", default="auto")
+    al.add_argument("--quiet", action="store_true")
+    for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
+        al.add_argument(flag)
+    al.set_defaults(func=cmd_aliasing)
 
     pt = sub.add_parser("plot", help="plots of stored results (PNG or SVG by the output suffix)")
     psub = pt.add_subparsers(dest="plot", metavar="PLOT", parser_class=_Parser, required=True)
