@@ -209,3 +209,24 @@ def test_anyloc_conformance_on_a_small_vit(tmp_path):
     d.dim = 32 * 384
     out = check_descriptor(d, rendered_view_set(3)[0])
     assert out.shape == (3, 32 * 384) and "+" in d.fingerprint["weights_sha256"]   # both files name the run
+
+
+def test_tied_parameters_stored_once_load_strictly_and_nothing_else_is_filled(tmp_path):
+    from safetensors.torch import save_file, save_model
+
+    class Tied(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            shared = torch.nn.Linear(3, 3)
+            self.a, self.b, self.c = shared, shared, torch.nn.Linear(3, 2)
+
+    torch.manual_seed(0)
+    src = Tied()
+    save_model(src, str(tmp_path / "tied.safetensors"))   # stores a.* or b.* once
+    dst = Tied()
+    load_strict(dst, tmp_path / "tied.safetensors")
+    assert torch.equal(dst.b.weight, src.a.weight) and torch.equal(dst.c.bias, src.c.bias)
+    state = {k: v.clone() for k, v in src.state_dict().items() if k != "c.bias"}
+    save_file(state, str(tmp_path / "missing.safetensors"))
+    with pytest.raises(UserError, match="missing c.bias"):
+        load_strict(Tied(), tmp_path / "missing.safetensors")

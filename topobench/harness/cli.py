@@ -529,6 +529,44 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_perf_ff3d(args: argparse.Namespace) -> int:
+    """``bench perf ff3d``: backend latency of one FF3D call (query + references), the paper's Table 3."""
+    import json
+
+    from tabulate import tabulate
+
+    from topobench.harness.config import parse_sets, resolve
+    from topobench.harness.perf import ff3d_latency
+    from topobench.harness.registry import get_registry
+    from topobench.testing import rendered_view_set
+
+    if args.views < 1 or args.repeat < 1:
+        raise UserError("--views and --repeat must be at least 1")
+    reg = get_registry()
+    sets = parse_sets(args.set or [])
+    if any(not k.startswith("ff3d.") for k in sets):
+        raise UserError("bench perf ff3d: --set takes ff3d.KEY=VALUE (e.g. ff3d.random_init=true)")
+    rows = []
+    for name in [n for n in args.ff3d.split(",") if n]:
+        entry = reg.get("ff3d", name)
+        _, typed = resolve(sets, {"ff3d": entry.default_conf()})
+        model = entry.create(**typed["ff3d"])
+        images, _, K = rendered_view_set(args.views)
+        res = ff3d_latency(model, images, None if args.no_intrinsics else K, repeat=args.repeat, warmup=args.warmup)
+        rows.append(res)
+        print(f"  {name}: median {res['median_ms']:.1f} ms per {args.views}-view call", file=sys.stderr)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    print(tabulate([(r["model"], r["views"], f"{r['median_ms']:.1f}", f"{r['mean_ms']:.1f}",
+                     f"{r['min_ms']:.1f}–{r['max_ms']:.1f}", r["repeat"], r["failures"], r["device"],
+                     r["gpu"] or "-", r["dtype"], r["weights"]) for r in rows],
+                   headers=["ff3d", "views", "median [ms]", "mean [ms]", "range [ms]", "calls", "failed", "device",
+                            "gpu", "dtype", "weights"]))
+    print("\nrendered synthetic views (decoded beforehand, not timed); CUDA synchronised around each call; "
+          f"{args.warmup} warm-up call(s) discarded")
+    return 0
+
+
 def cmd_perf_compare(args: argparse.Namespace) -> int:
     from tabulate import tabulate
 
@@ -771,6 +809,20 @@ def build_parser() -> argparse.ArgumentParser:
     pc.add_argument("--min-time", type=float, default=1e-3, help="seconds per sample, batching fast calls (1e-3)")
     pc.add_argument("--select", help="pytest -k expression to run a subset")
     pc.set_defaults(func=cmd_perf_compare)
+    pff = pfsub.add_parser("ff3d", help="backend latency of one FF3D call (query + references; paper Table 3)",
+                           description="Time one FF3D call on a query and its references (rendered synthetic views, "
+                           "decoded beforehand so image loading is excluded; CUDA synchronised), with device and "
+                           "dtype. --set ff3d.random_init=true times a DA3 model without its weights (latency does not "
+                           "depend on weight values).")
+    pff.add_argument("--ff3d", default=DEFAULT_FF3D, help=f"comma list of FF3D plugins (default {DEFAULT_FF3D})")
+    pff.add_argument("--views", type=int, default=10, help="images per call: the query + 9 references (default 10)")
+    pff.add_argument("--repeat", type=int, default=5, help="timed calls (default 5)")
+    pff.add_argument("--warmup", type=int, default=1, help="untimed calls first (default 1)")
+    pff.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="FF3D config override, e.g. ff3d.random_init=true")
+    pff.add_argument("--no-intrinsics", action="store_true", help="do not pass the camera intrinsics")
+    pff.add_argument("--json", help="also write the measurements to this JSON file")
+    pff.set_defaults(func=cmd_perf_ff3d)
 
     dsp = sub.add_parser("datasets", help="dataset tools")
     dsub = dsp.add_subparsers(dest="datasets_command", metavar="ACTION", parser_class=_Parser, required=True)

@@ -15,14 +15,16 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from topobench.harness.errors import UserError
 
-__all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult"]
+__all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult", "ff3d_latency"]
 
 
 @dataclass
@@ -134,3 +136,46 @@ def perf_compare(repo: Path, base_rev: str, *, bench_dir: Path | None = None, th
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(base_tree)],
                            capture_output=True)
     return res
+
+
+def ff3d_latency(model, images: Sequence[Any], intrinsics: Any = None, *, repeat: int = 5, warmup: int = 1
+                 ) -> dict[str, Any]:
+    """Backend latency of one FF3D call on ``images`` (one query + references; paper Table 3): images are
+    decoded beforehand (excluded), CUDA is synchronised around each call, ``warmup`` calls are discarded. A
+    model that memoises per-image work (``clear_cache()``, e.g. opencv-sfm's features) is reset before every
+    call, so each one pays its full cost. Failed calls (``FF3DFailure``) are timed and counted."""
+    import statistics
+
+    from topobench.harness.specs import FF3DFailure
+
+    try:
+        import torch
+
+        cuda = torch.cuda.is_available()
+    except ImportError:  # pragma: no cover - torch is a dependency
+        torch, cuda = None, False
+
+    def sync() -> None:
+        if cuda:
+            torch.cuda.synchronize()
+
+    times, failures = [], 0
+    for i in range(warmup + repeat):
+        if hasattr(model, "clear_cache"):
+            model.clear_cache()
+        sync()
+        t0 = time.perf_counter()
+        try:
+            model.infer(list(images), intrinsics)
+        except FF3DFailure:
+            failures += i >= warmup
+        sync()
+        if i >= warmup:
+            times.append(1e3 * (time.perf_counter() - t0))
+    device = getattr(model, "device", "cuda" if cuda else "cpu")
+    return {"model": getattr(model, "name", type(model).__name__), "views": len(images), "repeat": repeat,
+            "median_ms": statistics.median(times), "mean_ms": statistics.fmean(times), "min_ms": min(times),
+            "max_ms": max(times), "failures": failures, "device": device,
+            "gpu": torch.cuda.get_device_name(0) if cuda else None,
+            "dtype": getattr(model, "dtype", "float32"),
+            "weights": "random-init" if getattr(model, "random_init", False) else "loaded"}

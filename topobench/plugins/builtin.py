@@ -58,6 +58,30 @@ def _ff3d(registry: Registry) -> None:
 
     registry.add_ff3d("colmap", "topobench.plugins.ff3d.colmap:Colmap", status=colmap_status,
                       description="pycolmap incremental mapping on the view set (optional extra 'colmap')")
+    _da3(registry)
+
+
+def _da3(registry: Registry) -> None:
+    """DA3 presets (topobench.plugins.ff3d.da3: torch and depth-anything-3 load only when one is created)."""
+    import importlib.util
+
+    from topobench.plugins.ff3d.da3 import DA3_PRESETS, INSTALL, weight_spec
+    from topobench.plugins.weights import weights_status
+
+    def status_of(preset: str):
+        def status(conf: dict) -> str:
+            if importlib.util.find_spec("depth_anything_3") is None:
+                return f"needs package: {INSTALL}"
+            if conf.get("random_init"):
+                return "ready"
+            return weights_status(weight_spec(preset))(conf)
+
+        return status
+
+    for preset, (_, repo, licence, rays) in DA3_PRESETS.items():
+        how = " (poses from the ray head)" if rays else ""
+        registry.add_ff3d(preset, "topobench.plugins.ff3d.da3:DA3", conf={"preset": preset},
+                          status=status_of(preset), description=f"Depth Anything 3, {repo}{how}; {licence}")
 
 
 def _datasets(registry: Registry) -> None:

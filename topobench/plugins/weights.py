@@ -32,12 +32,22 @@ class WeightSpec:
     licence: str
     sha256: str | None = None
     size: int | None = None
+    #: a Hugging Face model repository (``owner/name``): its snapshots in the HF cache are searched too
+    hf_repo: str | None = None
 
     def locations(self, configured: str | None = None) -> list[Path]:
-        out = [Path(configured).expanduser()] if configured else []
+        out = []
+        if configured:  # a file, or a directory holding the file (e.g. a downloaded Hugging Face folder)
+            p = Path(configured).expanduser()
+            out.append(p / self.filename if p.is_dir() else p)
         out.append(weights_dir() / self.preset / self.filename)
         torch_home = Path(os.environ.get("TORCH_HOME", Path.home() / ".cache" / "torch"))
         out.append(torch_home / "hub" / "checkpoints" / self.filename)
+        if self.hf_repo:
+            hub = Path(os.environ.get("HF_HUB_CACHE") or Path(os.environ.get("HF_HOME", Path.home() / ".cache" /
+                                                                            "huggingface")) / "hub")
+            snaps = hub / f"models--{self.hf_repo.replace('/', '--')}" / "snapshots"
+            out.extend(sorted(snaps.glob(f"*/{self.filename}")) or [snaps / "<revision>" / self.filename])
         return out
 
 
@@ -46,22 +56,25 @@ def weights_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "topobench" / "weights"
 
 
-def find_weights(spec: WeightSpec, configured: str | None = None, key: str = "weights") -> Path | None:
+def find_weights(spec: WeightSpec, configured: str | None = None, key: str = "weights",
+                 section: str = "descriptor") -> Path | None:
     for p in spec.locations(configured):
         if p.is_file():
             return p
     if configured:
-        raise UserError(f"{spec.preset}: weights file {configured} (descriptor.{key}) does not exist")
+        raise UserError(f"{spec.preset}: weights file {configured} ({section}.{key}) does not exist")
     return None
 
 
-def require_weights(spec: WeightSpec, configured: str | None = None, key: str = "weights") -> Path:
+def require_weights(spec: WeightSpec, configured: str | None = None, key: str = "weights",
+                    section: str = "descriptor") -> Path:
     """The weights file, or one clear error: which file, where to put it, where it is published. ``key`` is
-    the config key that names the file directly (``descriptor.weights``; AnyLoc's centres: ``centers``)."""
-    path = find_weights(spec, configured, key)
+    the config key that names the file directly (``descriptor.weights``; AnyLoc's centres: ``centers``;
+    ``section`` ``ff3d`` for FF3D models)."""
+    path = find_weights(spec, configured, key, section)
     if path is None:
         raise UserError(f"{spec.preset} needs its weights {spec.filename}: put it in "
-                        f"{weights_dir() / spec.preset}/ (or pass --set descriptor.{key}=PATH); it is published at "
+                        f"{weights_dir() / spec.preset}/ (or pass --set {section}.{key}=PATH); it is published at "
                         f"{spec.source} ({spec.licence})")
     return path
 
@@ -124,6 +137,23 @@ def read_state(path: Path) -> Any:
         raise UserError(f"cannot read weights {path}: {type(exc).__name__}: {exc}") from None
 
 
+def _fill_tied(own: dict[str, Any], state: dict[str, Any]) -> dict[str, Any]:
+    """Tied parameters (one tensor under several names, e.g. DA3's shared auxiliary head convolutions) are
+    stored once by ``safetensors.torch.save_model``: a missing name whose tensor is shared with a name the file
+    has is filled from it. Nothing else is filled: the load stays strict."""
+    groups: dict[tuple[int, int], list[str]] = {}
+    for k, v in own.items():
+        if hasattr(v, "untyped_storage") and v.numel():
+            groups.setdefault((v.untyped_storage().data_ptr(), v.storage_offset()), []).append(k)
+    out = dict(state)
+    for names in groups.values():
+        present = [k for k in names if k in state]
+        for k in names:
+            if k not in out and present:
+                out[k] = state[present[0]]
+    return out
+
+
 def load_strict(model, path: Path, spec: WeightSpec | None = None, verify: bool = True,
                 remap: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> str:
     """Load ``path`` into ``model`` strictly (after unwrapping and the optional ``remap`` of a known older key
@@ -137,6 +167,7 @@ def load_strict(model, path: Path, spec: WeightSpec | None = None, verify: bool 
     if remap is not None:
         state = remap(state)
     own = model.state_dict()
+    state = _fill_tied(own, state)
     missing = [k for k in own if k not in state]
     unexpected = [k for k in state if k not in own]
     if missing or unexpected:

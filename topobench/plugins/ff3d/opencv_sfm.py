@@ -80,6 +80,10 @@ class OpenCVSfM(FF3DModel):
                 "init_candidates": self.init_candidates, "robust": self.robust, "code": 1}
 
     # ---------------------------------------------------------------------------------------- features
+    def clear_cache(self) -> None:
+        """Forget memoised features (``bench perf ff3d`` times every call with its full feature cost)."""
+        self._cache.clear()
+
     def features(self, image: np.ndarray, key: str | None = None) -> _Features:
         """RootSIFT features of one image, memoised by content."""
         key = key or hashlib.sha1(np.ascontiguousarray(image).view(np.uint8)).hexdigest()
