@@ -129,6 +129,12 @@ def test_validation_refuses_invalid_poses():
     q[0, 0, 0] = np.inf
     with pytest.raises(FF3DFailure, match="query"):
         C.validate_c2w(q)
+    # in the model's frame, before re-anchoring: the marker survives a w2c inverse, re-anchoring keeps NaN rows
+    w2c = C.se3_inverse(_random_rigid(np.random.default_rng(5), 4))
+    w2c[2] = np.eye(4)
+    out = C.to_query_frame(w2c, "w2c", identity_is_failure=True)
+    assert np.isnan(out[2]).all() and np.allclose(out[0], np.eye(4))
+    np.testing.assert_allclose(out[[1, 3]], C.reanchor(C.w2c_to_c2w(w2c))[[1, 3]], atol=1e-10)
 
 
 # ------------------------------------------------------------------------------------------------ DA3
@@ -219,3 +225,245 @@ def test_bench_perf_ff3d_reports_latency_with_device_and_dtype(tmp_path):
     assert "median [ms]" in proc.stdout
     bad = run_bench("perf", "ff3d", "--set", "filter.alpha=0.5")   # not an FF3D key
     assert bad.returncode == 2 and "ff3d.KEY=VALUE" in bad.stderr
+
+
+# ------------------------------------------------------------------------- the GitHub-installed families
+def _stand_in(monkeypatch, modules: dict[str, dict]):
+    """Install stand-in modules (name → attributes) for a package that is not installable here."""
+    import types
+
+    for name, attrs in modules.items():
+        parts = name.split(".")
+        for i in range(1, len(parts)):
+            parent = ".".join(parts[:i])
+            if parent not in sys.modules or not isinstance(sys.modules[parent], types.ModuleType):
+                monkeypatch.setitem(sys.modules, parent, types.ModuleType(parent))
+        mod = types.ModuleType(name)
+        for k, v in attrs.items():
+            setattr(mod, k, v)
+        monkeypatch.setitem(sys.modules, name, mod)
+
+
+def _truth(n=5, seed=4):
+    """Analytic camera-to-world poses of a left-turning robot, in an arbitrary model frame at scale 0.3."""
+    truth = np.array([[2.0, 1.0, 0.3], [2.5, 1.2, 0.45], [3.0, 1.6, 0.6], [1.5, 0.7, 0.1], [2.8, 2.0, 0.9]])[:n]
+    c2w = np.stack([camera_c2w(p) for p in truth])
+    G = _random_rigid(np.random.default_rng(seed), 1)[0]
+    out = G @ c2w
+    out[:, :3, 3] *= 0.3
+    return out
+
+
+class _Model:
+    """A stand-in network: records its input and returns what ``respond`` makes of it."""
+
+    def __init__(self, respond):
+        self.respond, self.seen = respond, []
+
+    @classmethod
+    def maker(cls, respond):
+        holder = {}
+
+        class Cls:
+            @staticmethod
+            def from_pretrained(path):
+                holder["path"] = path
+                holder["model"] = cls(respond)
+                return holder["model"]
+
+        return Cls, holder
+
+    def eval(self):
+        return self
+
+    def to(self, device):
+        return self
+
+    def disable_multimodal(self):
+        self.multimodal = False
+
+    def __call__(self, x):
+        self.seen.append(x)
+        return self.respond(x)
+
+
+def _weights_dir(tmp_path):
+    d = tmp_path / "hf"
+    d.mkdir()
+    (d / "model.safetensors").write_bytes(b"stand-in")
+    (d / "config.json").write_text("{}")
+    return str(d)
+
+
+def _check(out, c2w_native):
+    want = C.reanchor(c2w_native)
+    np.testing.assert_allclose(out.poses[np.isfinite(out.poses[:, 0, 0])],
+                               want[np.isfinite(out.poses[:, 0, 0])], atol=1e-6)   # float32 outputs
+    np.testing.assert_allclose(out.poses[0], np.eye(4), atol=1e-6)
+
+
+def test_vggt_adapter_inverts_w2c_and_feeds_518_wide_unit_range_images(monkeypatch, tmp_path):
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    c2w = _truth()
+    Cls, holder = _Model.maker(lambda x: {"pose_enc": torch.zeros(1, x.shape[1], 9)})
+    decode_calls = []
+
+    def decode(pose_enc, hw):
+        decode_calls.append(tuple(hw))
+        return torch.from_numpy(C.se3_inverse(c2w)[None, :, :3, :]), None   # VGGT: camera-from-world
+
+    _stand_in(monkeypatch, {"vggt.models.vggt": {"VGGT": Cls}, "vggt.utils.pose_enc": {"pose_encoding_to_extri_intri":
+                                                                                      decode}})
+    images = [np.full((240, 320, 3), 255, np.uint8)] * 5
+    model = hub.create("vggt", weights=_weights_dir(tmp_path), device="cpu")
+    out = model.infer(images)
+    _check(out, c2w)
+    x = holder["model"].seen[0]
+    assert tuple(x.shape) == (1, 5, 3, 392, 518) and decode_calls == [(392, 518)] and float(x.max()) == 1.0
+    assert holder["path"].endswith("hf")
+    assert hub.vggt_size(320, 480) == (518, 784, 518)   # portrait: centre-cropped to 518
+
+
+def test_pi3_adapters_reanchor_c2w_and_respect_the_pixel_limit(monkeypatch, tmp_path):
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    c2w = _truth()
+    Cls, holder = _Model.maker(lambda x: {"camera_poses": torch.from_numpy(c2w)[None]})
+    _stand_in(monkeypatch, {"pi3.models.pi3": {"Pi3": Cls}, "pi3.models.pi3x": {"Pi3X": Cls}})
+    images = [np.zeros((240, 320, 3), np.uint8)] * 5
+    for preset in ("pi3", "pi3x"):
+        (tmp_path / preset).mkdir()
+        out = hub.create(preset, weights=_weights_dir(tmp_path / preset), device="cpu").infer(images)
+        _check(out, c2w)
+    W, H = hub.pi3_size(320, 240)
+    assert W % 14 == 0 and H % 14 == 0 and W * H <= 255_000 and abs(W / H - 4 / 3) < 0.05
+    assert tuple(holder["model"].seen[0].shape) == (1, 5, 3, H, W)
+    assert getattr(holder["model"], "multimodal", True) is False   # π³-X's multimodal branches switched off
+
+
+def test_mapanything_adapter_reads_per_view_c2w(monkeypatch, tmp_path):
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    c2w = _truth()
+    seen = {}
+
+    class MA:
+        @staticmethod
+        def from_pretrained(path):
+            return MA()
+
+        def eval(self):
+            return self
+
+        def to(self, d):
+            return self
+
+        def infer(self, views, **kw):
+            seen.update(kw, n=len(views), norm=views[0]["data_norm_type"])
+            return [{"camera_poses": torch.from_numpy(c2w[i])[None]} for i in range(len(views))]
+
+    _stand_in(monkeypatch, {"mapanything.models": {"MapAnything": MA},
+                            "mapanything.utils.image": {"preprocess_inputs": lambda views: views}})
+    out = hub.create("mapanything", weights=_weights_dir(tmp_path), device="cpu").infer(
+        [np.zeros((240, 320, 3), np.uint8)] * 5)
+    _check(out, c2w)
+    assert seen["n"] == 5 and seen["norm"] == ["dinov2"] and seen["use_amp"] is False and seen["amp_dtype"] == "fp32"
+
+
+def test_fast3r_identity_marker_is_a_failed_view(monkeypatch, tmp_path):
+    from topobench.plugins.ff3d import hub
+
+    c2w = _truth()
+    returned = [c2w[i] for i in range(5)]
+    returned[3] = np.eye(4)   # Fast3R's failed PnP
+    Cls, holder = _Model.maker(None)
+    calls = {}
+
+    class Module:
+        @staticmethod
+        def load_for_inference(model):
+            calls["prepared"] = True
+
+        @staticmethod
+        def estimate_camera_poses(preds, **kw):
+            calls.update(kw)
+            return [returned], None
+
+    def load_images(paths, size, verbose):
+        calls["files"] = [Path(p).name for p in paths]
+        assert all(Path(p).exists() for p in paths)
+        return paths
+
+    from pathlib import Path
+
+    _stand_in(monkeypatch, {"fast3r.models.fast3r": {"Fast3R": Cls},
+                            "fast3r.models.multiview_dust3r_module": {"MultiViewDUSt3RLitModule": Module},
+                            "fast3r.dust3r.inference_multiview": {"inference": lambda v, m, d, dtype, verbose:
+                                                                  ({"preds": v}, None)},
+                            "fast3r.dust3r.utils.image": {"load_images": load_images}})
+    out = hub.create("fast3r", weights=_weights_dir(tmp_path), device="cpu").infer(
+        [np.zeros((240, 320, 3), np.uint8)] * 5)
+    assert np.isnan(out.poses[3]).all() and out.confidence[3] == 0
+    _check(out, np.stack(returned))
+    assert calls["prepared"] and calls["files"] == [f"{i:04d}.png" for i in range(5)]
+    assert calls["focal_length_estimation_method"] == "first_view_from_global_head"
+
+
+def test_dust3r_runs_the_complete_pair_graph_and_global_alignment(monkeypatch, tmp_path):
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    c2w = _truth()
+    log = {}
+
+    class Scene:
+        def compute_global_alignment(self, **kw):
+            log["ga"] = kw
+            log["grad"] = torch.is_grad_enabled() and not torch.is_inference_mode_enabled()
+
+        def get_im_poses(self):
+            return torch.from_numpy(c2w)
+
+    def make_pairs(views, scene_graph, prefilter, symmetrize):
+        log["graph"] = (scene_graph, symmetrize)
+        return [(a, b) for a in views for b in views if a != b]
+
+    def inference(pairs, model, device, batch_size, verbose):
+        log["pairs"] = len(pairs)
+        return pairs
+
+    Cls, _ = _Model.maker(None)
+    _stand_in(monkeypatch, {"dust3r.model": {"AsymmetricCroCo3DStereo": Cls},
+                            "dust3r.utils.image": {"load_images": lambda p, size, verbose: list(range(len(p)))},
+                            "dust3r.image_pairs": {"make_pairs": make_pairs},
+                            "dust3r.inference": {"inference": inference},
+                            "dust3r.cloud_opt": {"global_aligner": lambda out, device, mode, verbose: Scene(),
+                                                 "GlobalAlignerMode": type("M", (), {"PointCloudOptimizer": 1})}})
+    out = hub.create("dust3r", weights=_weights_dir(tmp_path), device="cpu").infer(
+        [np.zeros((240, 320, 3), np.uint8)] * 5)
+    _check(out, c2w)
+    assert log["graph"] == ("complete", True) and log["pairs"] == 20
+    assert log["ga"] == {"init": "mst", "niter": 300, "schedule": "cosine", "lr": 0.01} and log["grad"]
+
+
+def test_hub_adapters_without_package_or_weights_say_what_to_do(tmp_path, monkeypatch):
+    from topobench.plugins.ff3d import hub
+
+    for preset in ("vggt", "pi3x", "mapanything", "fast3r", "dust3r"):
+        if importlib.util.find_spec(hub.PACKAGE_OF[preset]) is None:
+            with pytest.raises(UserError, match="install it with"):
+                hub.create(preset)
+    Cls, _ = _Model.maker(None)
+    _stand_in(monkeypatch, {"pi3.models.pi3": {"Pi3": Cls}})
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path))
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf-home"))
+    with pytest.raises(UserError, match=r"pi3 needs its weights model\.safetensors.*huggingface\.co/yyfz233/Pi3"):
+        hub.create("pi3")

@@ -59,6 +59,27 @@ def _ff3d(registry: Registry) -> None:
     registry.add_ff3d("colmap", "topobench.plugins.ff3d.colmap:Colmap", status=colmap_status,
                       description="pycolmap incremental mapping on the view set (optional extra 'colmap')")
     _da3(registry)
+    _hub_ff3d(registry)
+
+
+def _hub_ff3d(registry: Registry) -> None:
+    """VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R (topobench.plugins.ff3d.hub; packages install from GitHub)."""
+    import importlib.util
+
+    from topobench.plugins.ff3d.hub import HUB_PRESETS, PACKAGE_OF, hub_weight_spec
+    from topobench.plugins.weights import weights_status
+
+    def status_of(preset: str):
+        def status(conf: dict) -> str:
+            if importlib.util.find_spec(PACKAGE_OF[preset]) is None:
+                return f"needs package: {HUB_PRESETS[preset][3]}"
+            return weights_status(hub_weight_spec(preset))(conf)
+
+        return status
+
+    for preset, (_, repo, licence, _) in HUB_PRESETS.items():
+        registry.add_ff3d(preset, "topobench.plugins.ff3d.hub:create", conf={"preset": preset},
+                          status=status_of(preset), description=f"{preset} ({repo}; weights {licence})")
 
 
 def _da3(registry: Registry) -> None:

@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 
 from topobench.harness.specs import FF3DFailure
 
-__all__ = ["homogeneous", "se3_inverse", "w2c_to_c2w", "reanchor", "quat_xyzw_to_matrix", "decode_pose_encoding",
+__all__ = ["to_query_frame", "homogeneous", "se3_inverse", "w2c_to_c2w", "reanchor", "quat_xyzw_to_matrix",
+           "decode_pose_encoding",
            "validate_c2w", "NATIVE_CONVENTION"]
 
 #: what each family's native pose output is (``reference/ff3d.md`` §9)
@@ -107,3 +108,20 @@ def validate_c2w(c2w: NDArray, *, min_views: int = 3, identity_is_failure: bool 
         raise FF3DFailure(f"{model}: only {int(ok.sum())} of {len(T)} views have a valid pose (need {min_views})")
     T[~ok] = np.nan
     return T
+
+
+def to_query_frame(native: NDArray, convention: str, *, min_views: int = 3, identity_is_failure: bool = False,
+                   model: str = "ff3d") -> NDArray[np.float64]:
+    """A model's native poses (``"w2c"`` or ``"c2w"``) → validated camera-to-world poses re-anchored on the
+    query. Validation runs in the model's own frame, **before** re-anchoring: an identity marker (Fast3R) is
+    only recognisable there."""
+    if convention not in ("w2c", "c2w"):
+        raise ValueError(f"convention must be 'w2c' or 'c2w', got {convention!r}")
+    T = homogeneous(native)
+    if convention == "w2c":
+        ident = np.all(T == np.eye(4), axis=(1, 2))
+        with np.errstate(invalid="ignore"):
+            T = w2c_to_c2w(T)
+        T[ident] = np.eye(4)   # keep the marker exact through the inverse
+    T = validate_c2w(T, min_views=min_views, identity_is_failure=identity_is_failure, model=model)
+    return reanchor(T)

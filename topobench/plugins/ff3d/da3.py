@@ -28,7 +28,7 @@ import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
-from topobench.plugins.ff3d.convert import reanchor, validate_c2w, w2c_to_c2w
+from topobench.plugins.ff3d.convert import to_query_frame
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
 __all__ = ["DA3", "DA3_PRESETS", "da3_input_size"]
@@ -181,7 +181,7 @@ class DA3(FF3DModel):
             out = net(x, None, None, [], False, self.use_ray_pose, "first")
         w2c = out["extrinsics"][0].float().cpu().numpy()
         conf = out.get("depth_conf")
-        c2w = validate_c2w(reanchor(w2c_to_c2w(w2c)), min_views=self.min_views, model=self.name)
+        c2w = to_query_frame(w2c, "w2c", min_views=self.min_views, model=self.name)
         c = (conf[0].float().mean(dim=(-2, -1)).cpu().numpy().astype(np.float64) if conf is not None
              else np.ones(len(images)))
         c = np.where(np.isfinite(c2w[:, 0, 0]), c, 0.0)

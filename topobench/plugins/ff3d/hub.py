@@ -1,0 +1,347 @@
+"""FF3D adapters for the models whose code installs from GitHub (not on PyPI): VGGT, π³ / π³-X, MapAnything,
+Fast3R, DUSt3R (``reference/ff3d.md`` §3–§7; paper ``tab:geometry_ablation``).
+
+Each adapter imports its package lazily (a missing package is one clear error naming the install command),
+loads the model with the package's own ``from_pretrained`` from a **local** Hugging Face folder (found as for
+descriptors: ``--set ff3d.weights=DIR``, ``$TOPOBENCH_WEIGHTS/<preset>/``, or the HF cache — nothing is
+downloaded), applies the model's documented preprocessing, makes one call with all views (B = 1), converts the
+native pose (w2c for VGGT; c2w for the others) to camera-to-world OpenCV, re-anchors on the query and validates
+(Fast3R's exact-identity marker for a failed PnP is a failure). Autocast bf16 (fp16 where bf16 is unsupported)
+on CUDA; fp32 on CPU.
+
+These adapters follow the packages' documented APIs; without the packages and weights (not installable here)
+they are tested against stand-in modules that return analytic poses in each native convention, so the
+conversion and re-anchoring are checked, not the networks. ZipMap is not here: its model configuration is only
+given in a demo script, and its checkpoints load with ``strict=False`` (reference §8).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from topobench.harness.errors import UserError
+from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
+from topobench.plugins.ff3d.convert import to_query_frame
+from topobench.plugins.weights import WeightSpec, require_weights
+
+__all__ = ["HUB_PRESETS", "HubFF3D", "VGGTAdapter", "Pi3Adapter", "MapAnythingAdapter", "Fast3RAdapter",
+           "DUSt3RAdapter", "vggt_size", "pi3_size", "hub_weight_spec"]
+
+#: preset → (adapter class name, Hugging Face repository, licence, install command)
+HUB_PRESETS: dict[str, tuple[str, str, str, str]] = {
+    "vggt": ("VGGTAdapter", "facebook/VGGT-1B", "non-commercial (VGGT-1B-Commercial: gated)",
+             "pip install git+https://github.com/facebookresearch/vggt"),
+    "pi3": ("Pi3Adapter", "yyfz233/Pi3", "CC BY-NC 4.0", "pip install git+https://github.com/yyfz/Pi3.git"),
+    "pi3x": ("Pi3Adapter", "yyfz233/Pi3X", "CC BY-NC 4.0", "pip install git+https://github.com/yyfz/Pi3.git"),
+    "mapanything": ("MapAnythingAdapter", "facebook/map-anything", "CC BY-NC 4.0 (map-anything-apache: Apache-2.0)",
+                    "git clone https://github.com/facebookresearch/map-anything && pip install -e map-anything"),
+    "fast3r": ("Fast3RAdapter", "jedyang97/Fast3R_ViT_Large_512", "FAIR NC Research License",
+               "git clone https://github.com/facebookresearch/fast3r && pip install -e fast3r (editable: its "
+               "setup.py lists only the top-level package)"),
+    "dust3r": ("DUSt3RAdapter", "naver/DUSt3R_ViTLarge_BaseDecoder_512_dpt", "CC BY-NC-SA 4.0",
+               "git clone --recursive https://github.com/naver/dust3r and put it on PYTHONPATH"),
+}
+
+
+def hub_weight_spec(preset: str) -> WeightSpec:
+    _, repo, licence, _ = HUB_PRESETS[preset]
+    return WeightSpec(preset, "model.safetensors", f"https://huggingface.co/{repo} (the whole folder)", licence,
+                      hf_repo=repo)
+
+
+def vggt_size(width: int, height: int, target: int = 518) -> tuple[int, int, int]:
+    """VGGT ``load_and_preprocess_images(mode="crop")``: width → 518, height scaled and rounded to a multiple of
+    14, then centre-cropped to 518 if taller. Returns (resized W, resized H, cropped H)."""
+    h = round(height * (target / width) / 14) * 14
+    return target, max(14, h), min(max(14, h), target)
+
+
+def pi3_size(width: int, height: int, pixel_limit: int = 255_000) -> tuple[int, int]:
+    """π³'s loader: the first image's aspect ratio under ``pixel_limit`` pixels, both sides multiples of 14
+    (the largest such grid, shrinking the side that overshoots the aspect ratio)."""
+    s = (pixel_limit / (width * height)) ** 0.5
+    wt, ht = width * s, height * s
+    k, m = max(1, round(wt / 14)), max(1, round(ht / 14))
+    while (k * 14) * (m * 14) > pixel_limit:
+        if k / m > wt / ht:
+            k -= 1
+        else:
+            m -= 1
+    return max(1, k) * 14, max(1, m) * 14
+
+
+class HubFF3D(FF3DModel):
+    """Shared machinery: lazy import, local-folder weights, device and autocast, conversion and validation."""
+
+    native = "c2w"
+    identity_is_failure = False
+    #: run the call under ``torch.inference_mode`` (DUSt3R: no — its global alignment optimises with autograd)
+    inference_mode = True
+    default_conf: dict[str, Any] = {"preset": "", "weights": None, "device": "auto", "half": True, "min_views": 3}
+
+    def __init__(self, preset: str, weights: str | None = None, device: str = "auto", half: bool = True,
+                 min_views: int = 3) -> None:
+        if preset not in HUB_PRESETS:
+            raise UserError(f"unknown FF3D preset {preset!r}; presets: {', '.join(HUB_PRESETS)}")
+        self.name, self.preset = preset, preset
+        _, self.repo, self.licence, self.install = HUB_PRESETS[preset]
+        self.spec = hub_weight_spec(preset)
+        self.weights, self._device, self.half, self.min_views = weights, device, bool(half), int(min_views)
+        self._model = None
+        self._sha: str | None = None
+        self.modules()   # a missing package fails here, before any work
+        require_weights(self.spec, weights, section="ff3d")
+
+    # -------------------------------------------------------------------------------- plumbing
+    #: modules the adapter needs (name → import path)
+    imports: dict[str, str] = {}
+
+    def modules(self) -> dict[str, Any]:
+        out = {}
+        for key, path in self.imports.items():
+            mod, _, attr = path.partition(":")
+            try:
+                m = importlib.import_module(mod)
+                out[key] = getattr(m, attr) if attr else m
+            except (ImportError, AttributeError) as exc:
+                raise UserError(f"{self.preset} needs its package ({path}: {exc}); install it with: "
+                                f"{self.install}") from None
+        return out
+
+    @property
+    def device(self) -> str:
+        import torch
+
+        if self._device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        return self._device
+
+    @property
+    def dtype(self) -> str:
+        import torch
+
+        if not (self.half and self.device.startswith("cuda")):
+            return "float32"
+        return "bfloat16" if torch.cuda.is_bf16_supported() else "float16"
+
+    def autocast(self):
+        import torch
+
+        if self.dtype == "float32":
+            return contextlib.nullcontext()
+        return torch.autocast("cuda", dtype=getattr(torch, self.dtype))
+
+    def folder(self) -> Path:
+        return require_weights(self.spec, self.weights, section="ff3d").parent
+
+    def model(self):
+        if self._model is None:
+            self._model = self.load(self.modules(), self.folder())
+        return self._model
+
+    # ------------------------------------------------------------------------------- per model
+    def load(self, mods: dict[str, Any], folder: Path):
+        raise NotImplementedError
+
+    def predict(self, mods: dict[str, Any], model, images: list[np.ndarray]) -> np.ndarray:
+        """The native (N, 4, 4) or (N, 3, 4) poses of one call."""
+        raise NotImplementedError
+
+    def infer(self, images: list[np.ndarray], intrinsics: np.ndarray | None = None) -> FF3DOutput:
+        import torch
+
+        if len(images) < self.min_views:
+            raise FF3DFailure(f"{self.preset} needs at least {self.min_views} images, got {len(images)}")
+        if len({im.shape for im in images}) != 1:
+            raise FF3DFailure(f"{self.preset} needs images of one size, got {sorted({im.shape for im in images})}")
+        model = self.model()
+        mode = torch.inference_mode() if self.inference_mode else contextlib.nullcontext()
+        with mode, self.autocast():
+            native = np.asarray(self.predict(self.modules(), model, list(images)), np.float64)
+        T = to_query_frame(native, self.native, min_views=self.min_views,
+                           identity_is_failure=self.identity_is_failure, model=self.preset)
+        return FF3DOutput(T, np.isfinite(T[:, 0, 0]).astype(np.float64))
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        if self._sha is None:
+            from topobench.plugins.weights import sha256_of
+
+            self._sha = sha256_of(require_weights(self.spec, self.weights, section="ff3d"))
+        return {"name": self.preset, "input_size": list(self.input_size), "weights_sha256": self._sha, "code": 1}
+
+    @staticmethod
+    def _tensor01(images: list[np.ndarray], size: tuple[int, int], interp: int | None = None):
+        """uint8 RGB → (N, 3, H, W) float in [0, 1] at ``size`` (W, H)."""
+        import cv2
+        import torch
+
+        arr = [im if (im.shape[1], im.shape[0]) == size else
+               cv2.resize(im, size, interpolation=interp if interp is not None else cv2.INTER_CUBIC) for im in images]
+        return torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float() / 255.0
+
+
+class VGGTAdapter(HubFF3D):
+    """VGGT (facebook/VGGT-1B): input (1, S, 3, H, W) in [0, 1] (the aggregator normalises), width 518, height a
+    multiple of 14 centre-cropped to ≤ 518; ``pose_enc`` decoded by the package's
+    ``pose_encoding_to_extri_intri`` → **w2c** (B, S, 3, 4); the first image is VGGT's world frame."""
+
+    native = "w2c"
+    input_size = (518, 392)
+    imports = {"VGGT": "vggt.models.vggt:VGGT", "decode": "vggt.utils.pose_enc:pose_encoding_to_extri_intri"}
+
+    def load(self, mods, folder):
+        return mods["VGGT"].from_pretrained(str(folder)).eval().to(self.device)
+
+    def predict(self, mods, model, images):
+        h, w = images[0].shape[:2]
+        W, H, Hc = vggt_size(w, h)
+        x = self._tensor01(images, (W, H))
+        top = (H - Hc) // 2
+        x = x[:, :, top:top + Hc].to(self.device)[None]
+        pred = model(x)
+        extri, _ = mods["decode"](pred["pose_enc"], x.shape[-2:])
+        return extri[0].float().cpu().numpy()
+
+
+class Pi3Adapter(HubFF3D):
+    """π³ / π³-X (yyfz233/Pi3, yyfz233/Pi3X): input (1, N, 3, H, W) in [0, 1] at the largest multiple-of-14 grid
+    under 255,000 pixels; ``camera_poses`` (B, N, 4, 4) **c2w**, no reference view (re-anchored); π³-X's
+    translations are already scaled by its metric factor."""
+
+    input_size = (588, 434)
+
+    @property
+    def imports(self) -> dict[str, str]:  # type: ignore[override]
+        return {"cls": "pi3.models.pi3x:Pi3X" if self.preset == "pi3x" else "pi3.models.pi3:Pi3"}
+
+    def load(self, mods, folder):
+        model = mods["cls"].from_pretrained(str(folder)).eval().to(self.device)
+        if hasattr(model, "disable_multimodal"):   # π³-X: the optional multimodal branches are not used
+            model.disable_multimodal()
+        return model
+
+    def predict(self, mods, model, images):
+        import cv2
+
+        h, w = images[0].shape[:2]
+        x = self._tensor01(images, pi3_size(w, h), cv2.INTER_LANCZOS4).to(self.device)[None]
+        return model(x)["camera_poses"][0].float().cpu().numpy()
+
+
+class MapAnythingAdapter(HubFF3D):
+    """MapAnything (facebook/map-anything): a list of views (``img`` H × W × 3 in [0, 255],
+    ``data_norm_type`` dinov2) through the package's ``preprocess_inputs`` (518 aspect buckets), ``infer``
+    with AMP; per view ``camera_poses`` (B, 4, 4) **c2w**, frame of view 0, metric."""
+
+    input_size = (518, 392)
+    imports = {"MapAnything": "mapanything.models:MapAnything", "prep": "mapanything.utils.image:preprocess_inputs"}
+
+    def load(self, mods, folder):
+        return mods["MapAnything"].from_pretrained(str(folder)).eval().to(self.device)
+
+    def predict(self, mods, model, images):
+        import torch
+
+        views = mods["prep"]([{"img": torch.from_numpy(np.ascontiguousarray(im)), "data_norm_type": ["dinov2"]}
+                              for im in images])
+        amp = self.dtype != "float32"
+        preds = model.infer(views, memory_efficient_inference=False, use_amp=amp,
+                            amp_dtype="bf16" if self.dtype == "bfloat16" else ("fp16" if amp else "fp32"),
+                            apply_mask=True, mask_edges=True)
+        return np.stack([np.asarray(p["camera_poses"][0].float().cpu()) for p in preds])
+
+
+def _write_pngs(images: list[np.ndarray], directory: Path) -> list[str]:
+    """The DUSt3R-family loaders read files: lossless PNGs named in order (their folder sort keeps it)."""
+    import cv2
+
+    paths = []
+    for i, im in enumerate(images):
+        p = directory / f"{i:04d}.png"
+        cv2.imwrite(str(p), cv2.cvtColor(im, cv2.COLOR_RGB2BGR))
+        paths.append(str(p))
+    return paths
+
+
+class Fast3RAdapter(HubFF3D):
+    """Fast3R (jedyang97/Fast3R_ViT_Large_512): the vendored DUSt3R loader (long side 512, multiples of 16,
+    [−1, 1]), ``inference`` on all views, camera poses by PnP on the global pointmap
+    (``estimate_camera_poses``, focal from view 0's global head) → a list of **c2w** (4, 4), view 0's frame.
+    A failed PnP comes back as the exact identity: that view is invalid."""
+
+    identity_is_failure = True
+    input_size = (512, 384)
+    imports = {"Fast3R": "fast3r.models.fast3r:Fast3R",
+               "Module": "fast3r.models.multiview_dust3r_module:MultiViewDUSt3RLitModule",
+               "inference": "fast3r.dust3r.inference_multiview:inference",
+               "load_images": "fast3r.dust3r.utils.image:load_images"}
+
+    def load(self, mods, folder):
+        model = mods["Fast3R"].from_pretrained(str(folder)).to(self.device)
+        mods["Module"].load_for_inference(model)
+        return model.eval()
+
+    def predict(self, mods, model, images):
+        import torch
+
+        with tempfile.TemporaryDirectory() as tmp:
+            views = mods["load_images"](_write_pngs(images, Path(tmp)), size=512, verbose=False)
+        dtype = getattr(torch, self.dtype)
+        out, _ = mods["inference"](views, model, self.device, dtype=dtype, verbose=False)
+        poses, _ = mods["Module"].estimate_camera_poses(out["preds"], niter_PnP=100,
+                                                        focal_length_estimation_method="first_view_from_global_head")
+        return np.stack([np.asarray(p, np.float64) for p in poses[0]])
+
+
+class DUSt3RAdapter(HubFF3D):
+    """DUSt3R (naver/DUSt3R_ViTLarge_BaseDecoder_512_dpt): ``load_images(size=512)``, the complete symmetrised
+    pair graph (90 pairs for 10 views), pairwise ``inference``, then global alignment (PointCloudOptimizer,
+    MST init, 300 iterations, cosine schedule, lr 0.01); ``get_im_poses()`` (N, 4, 4) **c2w** in an arbitrary
+    frame and scale (re-anchored). The optimisation runs in fp32."""
+
+    input_size = (512, 384)
+    inference_mode = False
+    imports = {"Model": "dust3r.model:AsymmetricCroCo3DStereo", "load_images": "dust3r.utils.image:load_images",
+               "make_pairs": "dust3r.image_pairs:make_pairs", "inference": "dust3r.inference:inference",
+               "global_aligner": "dust3r.cloud_opt:global_aligner", "Mode": "dust3r.cloud_opt:GlobalAlignerMode"}
+
+    def autocast(self):
+        return contextlib.nullcontext()
+
+    def load(self, mods, folder):
+        return mods["Model"].from_pretrained(str(folder)).eval().to(self.device)
+
+    def predict(self, mods, model, images):
+        import torch
+
+        with tempfile.TemporaryDirectory() as tmp:
+            views = mods["load_images"](_write_pngs(images, Path(tmp)), size=512, verbose=False)
+        pairs = mods["make_pairs"](views, scene_graph="complete", prefilter=None, symmetrize=True)
+        with torch.no_grad():
+            out = mods["inference"](pairs, model, self.device, batch_size=1, verbose=False)
+        with torch.enable_grad():
+            scene = mods["global_aligner"](out, device=self.device, mode=mods["Mode"].PointCloudOptimizer,
+                                           verbose=False)
+            scene.compute_global_alignment(init="mst", niter=300, schedule="cosine", lr=0.01)
+        return scene.get_im_poses().detach().float().cpu().numpy()
+
+
+def create(preset: str, **conf: Any) -> HubFF3D:
+    """The registry factory: ``preset`` picks the adapter class."""
+    if preset not in HUB_PRESETS:
+        raise UserError(f"unknown FF3D preset {preset!r}; presets: {', '.join(HUB_PRESETS)}")
+    return globals()[HUB_PRESETS[preset][0]](preset, **conf)
+
+
+create.default_conf = HubFF3D.default_conf   # type: ignore[attr-defined]  # the registry reads it (hloc-style)
+
+#: the top-level module each preset's package provides (status probes look for it without importing)
+PACKAGE_OF = {"vggt": "vggt", "pi3": "pi3", "pi3x": "pi3", "mapanything": "mapanything", "fast3r": "fast3r",
+              "dust3r": "dust3r"}
