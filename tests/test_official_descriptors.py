@@ -230,3 +230,29 @@ def test_tied_parameters_stored_once_load_strictly_and_nothing_else_is_filled(tm
     save_file(state, str(tmp_path / "missing.safetensors"))
     with pytest.raises(UserError, match="missing c.bias"):
         load_strict(Tied(), tmp_path / "missing.safetensors")
+
+
+def test_fetch_downloads_atomically_checks_the_checksum_and_refuses_offline(tmp_path, monkeypatch):
+    import hashlib
+
+    from topobench.plugins.weights import WeightSpec, fetch_weights
+
+    src = tmp_path / "published.pth"
+    src.write_bytes(b"weights" * 1000)
+    sha = hashlib.sha256(src.read_bytes()).hexdigest()
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path / "w"))
+    monkeypatch.delenv("TOPOBENCH_OFFLINE", raising=False)
+    spec = WeightSpec("demo", "demo.pth", src.as_uri(), "MIT", sha256=sha)
+    dest = fetch_weights(spec, line=lambda t: None)
+    assert dest == tmp_path / "w" / "demo" / "demo.pth" and dest.read_bytes() == src.read_bytes()
+    wrong = WeightSpec("bad", "bad.pth", src.as_uri(), "MIT", sha256="0" * 64)
+    with pytest.raises(UserError, match="not installed"):
+        fetch_weights(wrong, line=lambda t: None)
+    assert not list((tmp_path / "w" / "bad").iterdir())   # nothing half-written
+    with pytest.raises(UserError, match="cannot be fetched automatically"):
+        fetch_weights(PRESETS["mixvpr512"]["weights"], line=lambda t: None)   # Google Drive
+    monkeypatch.setenv("TOPOBENCH_OFFLINE", "1")
+    with pytest.raises(UserError, match="TOPOBENCH_OFFLINE"):
+        fetch_weights(spec, line=lambda t: None)
+    proc = run_bench("weights", "fetch", env={"TOPOBENCH_WEIGHTS": str(tmp_path / "w")})
+    assert proc.returncode == 2 and "--preset" in proc.stderr

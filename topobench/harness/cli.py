@@ -599,6 +599,14 @@ def cmd_weights(args: argparse.Namespace) -> int:
     names = [n for n in PRESETS if not args.preset or n in args.preset.split(",")]
     if not names:
         raise UserError(f"--preset {args.preset}: no such preset; presets: {', '.join(PRESETS)}")
+    if args.action == "fetch":
+        from topobench.plugins.weights import fetch_weights
+
+        if not args.preset:
+            raise UserError("bench weights fetch: name the presets to download with --preset (e.g. cosplace512)")
+        for n in names:
+            print(f"{n}: {fetch_weights(PRESETS[n]['weights'], line=lambda t: print(t, file=sys.stderr))}")
+        return 0
     rows, bad = [], 0
     for n in names:
         spec = PRESETS[n]["weights"]
@@ -792,7 +800,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_cache)
 
     wt = sub.add_parser("weights", help="official model weights: what each preset needs, where it looks, verify")
-    wt.add_argument("action", choices=["list", "verify"])
+    wt.add_argument("action", choices=["list", "verify", "fetch"],
+                    help="list: what each preset needs and where it looks; verify: checksum + strict load of the "
+                    "files found; fetch: download the --preset files that have a direct URL (not with "
+                    "TOPOBENCH_OFFLINE set)")
     wt.add_argument("--preset", help="comma list of presets (default: all)")
     wt.set_defaults(func=cmd_weights)
 

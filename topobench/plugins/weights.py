@@ -2,7 +2,8 @@
 
 Resolution order (``reference/descriptors.md`` §3): the ``weights`` config key (``--set descriptor.weights=PATH``),
 then ``$TOPOBENCH_WEIGHTS/<preset>/<file>`` (default ``~/.cache/topobench/weights``), then the torch hub cache
-(``$TORCH_HOME/hub/checkpoints/<file>``). Nothing is downloaded implicitly. Files load with
+(``$TORCH_HOME/hub/checkpoints/<file>``). Nothing is downloaded implicitly (``bench weights fetch`` downloads
+on request, never with ``TOPOBENCH_OFFLINE`` set). Files load with
 ``torch.load(weights_only=True)``, known wrappers are stripped (``state_dict``, ``model_state_dict``, a ``module.``
 prefix) and the state dict loads **strictly**: a mismatch names the missing and unexpected keys.
 """
@@ -19,7 +20,7 @@ from typing import Any
 from topobench.harness.errors import UserError
 
 __all__ = ["WeightSpec", "weights_dir", "find_weights", "require_weights", "load_strict", "read_state", "sha256_of",
-           "weights_status"]
+           "weights_status", "fetch_weights"]
 
 
 @dataclass(frozen=True)
@@ -183,3 +184,40 @@ def load_strict(model, path: Path, spec: WeightSpec | None = None, verify: bool 
                         f"model {tuple(own[k].shape)}")
     model.load_state_dict(state, strict=True)
     return sha
+
+
+def fetch_weights(spec: WeightSpec, *, timeout: float = 60.0, line=print) -> Path:
+    """Download a preset's file into ``$TOPOBENCH_WEIGHTS/<preset>/`` — only on an explicit request
+    (``bench weights fetch``) and never when ``TOPOBENCH_OFFLINE`` is set. Works for direct URLs (http, https,
+    file); sources that need a browser or an account (Google Drive, gated repositories) are refused with the
+    page to fetch it from. The download goes to a temporary file, is checked against the published sha256 when
+    one is known, and only then moved into place: nothing half-written is left behind."""
+    import shutil
+    import tempfile
+    import urllib.request
+
+    if os.environ.get("TOPOBENCH_OFFLINE"):
+        raise UserError(f"{spec.preset}: TOPOBENCH_OFFLINE is set; fetch {spec.filename} from {spec.source} by hand")
+    url = spec.source.split()[0]
+    if not url.startswith(("http://", "https://", "file://")) or "huggingface.co/" in url and not url.endswith(
+            spec.filename):
+        raise UserError(f"{spec.preset}: {spec.filename} cannot be fetched automatically from {spec.source}; "
+                        f"download it by hand into {weights_dir() / spec.preset}/")
+    dest = weights_dir() / spec.preset / spec.filename
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{spec.filename}.", suffix=".part")
+    try:
+        line(f"fetching {url} → {dest}")
+        with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout) as resp:  # noqa: S310
+            shutil.copyfileobj(resp, out, 1 << 20)
+        sha = sha256_of(Path(tmp))
+        if spec.sha256 and sha != spec.sha256:
+            raise UserError(f"{spec.preset}: the download's sha256 {sha[:12]}… is not the published "
+                            f"{spec.sha256[:12]}… — not installed")
+        os.replace(tmp, dest)
+    except OSError as exc:
+        raise UserError(f"{spec.preset}: could not fetch {url}: {exc}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return dest
