@@ -28,6 +28,7 @@ import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
+from topobench.plugins.ff3d.common import TorchDevice
 from topobench.plugins.ff3d.convert import to_query_frame
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
@@ -92,7 +93,7 @@ def build_da3_network(config: str):
     return create_object(load_config(registry[config]))
 
 
-class DA3(FF3DModel):
+class DA3(TorchDevice, FF3DModel):
     """One DA3 preset (:data:`DA3_PRESETS`). ``random_init=True`` runs without weights (latency checks only:
     the poses are meaningless, and the fingerprint says so)."""
 
@@ -117,22 +118,6 @@ class DA3(FF3DModel):
         _import_da3()  # a missing package fails here, before any work
         if not self.random_init:
             require_weights(self.spec, weights, section="ff3d")
-
-    @property
-    def device(self) -> str:
-        import torch
-
-        if self._device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        return self._device
-
-    @property
-    def dtype(self) -> str:
-        import torch
-
-        if not (self.half and self.device.startswith("cuda")):
-            return "float32"
-        return "bfloat16" if torch.cuda.is_bf16_supported() else "float16"
 
     def _load(self):
         if self._net is None:
@@ -165,8 +150,6 @@ class DA3(FF3DModel):
     def infer(self, images: list[np.ndarray], intrinsics: np.ndarray | None = None) -> FF3DOutput:
         """Poses of all views in one call (``intrinsics`` unused: DA3 conditions on poses only when every view's
         pose is given, which a query cannot)."""
-        import contextlib
-
         import torch
 
         if len(images) < self.min_views:
@@ -175,9 +158,7 @@ class DA3(FF3DModel):
             raise FF3DFailure(f"{self.name} needs images of one size, got {sorted({im.shape for im in images})}")
         net = self._load()
         x = self.preprocess(images).to(self.device)
-        amp = (torch.autocast("cuda", dtype=getattr(torch, self.dtype)) if self.dtype != "float32"
-               else contextlib.nullcontext())
-        with torch.inference_mode(), amp:
+        with torch.inference_mode(), self.autocast():
             out = net(x, None, None, [], False, self.use_ray_pose, "first")
         w2c = out["extrinsics"][0].float().cpu().numpy()
         conf = out.get("depth_conf")

@@ -27,6 +27,7 @@ import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
+from topobench.plugins.ff3d.common import TorchDevice
 from topobench.plugins.ff3d.convert import to_query_frame
 from topobench.plugins.weights import WeightSpec, require_weights
 
@@ -76,7 +77,7 @@ def pi3_size(width: int, height: int, pixel_limit: int = 255_000) -> tuple[int, 
     return max(1, k) * 14, max(1, m) * 14
 
 
-class HubFF3D(FF3DModel):
+class HubFF3D(TorchDevice, FF3DModel):
     """Shared machinery: lazy import, local-folder weights, device and autocast, conversion and validation."""
 
     native = "c2w"
@@ -113,29 +114,6 @@ class HubFF3D(FF3DModel):
                 raise UserError(f"{self.preset} needs its package ({path}: {exc}); install it with: "
                                 f"{self.install}") from None
         return out
-
-    @property
-    def device(self) -> str:
-        import torch
-
-        if self._device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        return self._device
-
-    @property
-    def dtype(self) -> str:
-        import torch
-
-        if not (self.half and self.device.startswith("cuda")):
-            return "float32"
-        return "bfloat16" if torch.cuda.is_bf16_supported() else "float16"
-
-    def autocast(self):
-        import torch
-
-        if self.dtype == "float32":
-            return contextlib.nullcontext()
-        return torch.autocast("cuda", dtype=getattr(torch, self.dtype))
 
     def folder(self) -> Path:
         return require_weights(self.spec, self.weights, section="ff3d").parent
