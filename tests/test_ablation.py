@@ -26,9 +26,17 @@ def test_descriptor_sweep_says_what_it_skipped(tmp_path):
     out = tmp_path / "abl"
     proc = run_bench("ablation", "descriptor", "--method", "allom", "--values", "effnet-gem", *TINY, "--out", out)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "effnet-gem" in (out / "ablation-descriptor.md").read_text()
+    md = (out / "ablation-descriptor.md").read_text()
+    assert "| effnet-gem | 1280 |" in md   # the cost axis: the descriptor's dimension, next to its AUC
+    assert (out / "ablation-descriptor.png").stat().st_size > 5000 and (out / "ablation-descriptor.svg").exists()
     proc = run_bench("ablation", "ff3d", "--method", "vpr-ff3d", "--values", "nonesuch", *TINY, "--out", out)
     assert proc.returncode == 2 and "no ff3d plugin is ready" in proc.stderr
+    proc = run_bench("ablation", "ff3d", "--method", "vpr-ff3d", "--values", "opencv-sfm", *TINY, "--out",
+                     tmp_path / "f")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    md = (tmp_path / "f" / "ablation-ff3d.md").read_text()
+    assert "| ff3d | latency [ms] |" in md and "| opencv-sfm |" in md   # Table 3's backend latency
+    assert (tmp_path / "f" / "ablation-ff3d.png").exists()
 
 
 def test_plot_map_draws_the_topometric_map(tmp_path):

@@ -269,15 +269,19 @@ def cmd_ablation(args: argparse.Namespace) -> int:
             rel = [r.map_size_mib / base.get(r.method, float("nan")) for r in table.itertuples()]
             text += "\n\nmap size relative to the unreduced map (τ = 0): " + ", ".join(
                 f"{v}: {x:.2f}" for v, x in zip(table[field], rel, strict=True))
+    figs: list[Path] = []
+    if name not in SWEEPS:   # descriptor: AUC against dimension; ff3d: AUC against backend latency (Table 3)
+        extra, figs = _tradeoff(name, table, field, out, args)
+        text += extra
     header = f"# ablation {name} ({field})\n\n" + "".join(f"> {n}\n" for n in notes) + "\n"
     (out / f"ablation-{name}.md").write_text(header + text + "\n")
-    figs = []
     if name in SWEEPS:
         rows = df.to_dict("records")
         for suffix in ("png", "svg"):
             figs.append(plot_sweep(rows, field, out / f"ablation-{name}.{suffix}", metric="auc"))
             if name == "particles":
                 figs.append(plot_sweep(rows, field, out / f"ablation-{name}-latency.{suffix}", metric="filter_ms"))
+
     print(header + text)
     print(f"\nwrote {out / f'ablation-{name}.md'}" + "".join(f", {f}" for f in figs))
     return rc
@@ -383,6 +387,35 @@ def cmd_aliasing(args: argparse.Namespace) -> int:
     (out / "aliasing.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return rc
+
+
+def _tradeoff(kind: str, table, field: str, out: Path, args: argparse.Namespace) -> tuple[str, list[Path]]:
+    """The cost axis of the descriptor / FF3D sweeps and their figure: descriptor dimensions, or each FF3D's
+    backend latency for one query + 9 references (``bench perf ff3d``'s measurement, 3 calls)."""
+    from topobench.harness.perf import ff3d_latency
+    from topobench.harness.registry import get_registry
+    from topobench.leaderboard.plots import plot_tradeoff
+
+    reg = get_registry()
+    auc = table.groupby(field)["auc"].mean().to_dict()
+    cost: dict[str, float] = {}
+    if kind == "descriptor":
+        for n in auc:
+            cost[n] = float(reg.create("descriptor", n).dim)
+        xlabel, unit = "descriptor dimension", "dim"
+    else:
+        from topobench.testing import rendered_view_set
+
+        images, _, K = rendered_view_set(10)
+        for n in auc:
+            cost[n] = ff3d_latency(reg.create("ff3d", n), images, K, repeat=3)["median_ms"]
+        xlabel, unit = "FF3D backend latency, 1 query + 9 references [ms]", "latency [ms]"
+    lines = [f"\n\n| {kind} | {unit} | AUC (mean over the sweep's runs) |", "|---|---:|---:|"]
+    lines += [f"| {n} | {cost[n]:.0f} | {auc[n]:.3f} |" for n in sorted(auc)]
+    points = {n: (cost[n], auc[n]) for n in auc}
+    figs = [plot_tradeoff(points, out / f"ablation-{kind}.{sfx}", xlabel, logx=kind == "descriptor",
+                          title=f"{kind} sweep on {args.dataset}") for sfx in ("png", "svg")]
+    return "\n".join(lines), figs
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:

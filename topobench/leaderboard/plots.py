@@ -18,7 +18,7 @@ import numpy as np
 from topobench.harness.errors import UserError
 from topobench.harness.results import RunResult
 
-__all__ = ["plot_trajectory", "plot_errors_over_frames", "plot_recall", "plot_topomap", "plot_sweep",
+__all__ = ["plot_trajectory", "plot_errors_over_frames", "plot_recall", "plot_topomap", "plot_sweep", "plot_tradeoff",
            "recall_curve", "run_label"]
 
 _SUFFIXES = (".png", ".svg")
@@ -220,4 +220,25 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], param: str, path: Path, metric
         ax.set_title(ds, fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    return _save(plt, fig, path)
+
+
+def plot_tradeoff(points: Mapping[str, tuple[float, float]], path: Path, xlabel: str, ylabel: str = "AUC",
+                  logx: bool = False, title: str = "") -> Path:
+    """One labelled point per plugin: a cost (descriptor dimension, FF3D latency) against a metric — the
+    layout of the paper's descriptor figure and of ``tab:geometry_ablation``."""
+    if not points:
+        raise UserError("nothing to plot: no plugin has both values")
+    plt, fig = _figure(6.0, 4.2)
+    ax = fig.add_subplot(1, 1, 1)
+    for name, (x, y) in sorted(points.items()):
+        ax.plot([x], [y], "o", color="tab:blue")
+        ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    if logx:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
     return _save(plt, fig, path)
