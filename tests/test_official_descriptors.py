@@ -256,3 +256,10 @@ def test_fetch_downloads_atomically_checks_the_checksum_and_refuses_offline(tmp_
         fetch_weights(spec, line=lambda t: None)
     proc = run_bench("weights", "fetch", env={"TOPOBENCH_WEIGHTS": str(tmp_path / "w")})
     assert proc.returncode == 2 and "--preset" in proc.stderr
+
+
+def test_a_configured_folder_without_the_file_says_so(tmp_path):
+    with pytest.raises(UserError, match=r"has no resnet50_MixVPR_128_channels\(64\)_rows\(2\)\.ckpt"):
+        OfficialDescriptor("mixvpr128", weights=str(tmp_path))
+    with pytest.raises(UserError, match="does not exist"):
+        OfficialDescriptor("mixvpr128", weights=str(tmp_path / "nope.ckpt"))

@@ -341,7 +341,9 @@ def cmd_aliasing(args: argparse.Namespace) -> int:
         print("\n".join(lines))
         print(f"no aliasing episode on this query: nothing to compare (wrote {out / 'aliasing.md'})")
         return 1
-    ep = episodes[args.episode] if args.episode < len(episodes) else episodes[0]
+    if not 0 <= args.episode < len(episodes):
+        raise UserError(f"--episode {args.episode}: {len(episodes)} episode(s) found, numbered 0–{len(episodes) - 1}")
+    ep = episodes[args.episode]
     run_args = argparse.Namespace(**{**vars(args), "method": "ours,vpr-ff3d", "out": str(out / "runs"),
                                      "show_config": False, "no_cache": False, "overwrite": False, "rerun": False,
                                      "retries": 1, "executor": "local", "quiet": args.quiet})
@@ -580,11 +582,11 @@ def cmd_perf_ff3d(args: argparse.Namespace) -> int:
     if any(not k.startswith("ff3d.") for k in sets):
         raise UserError("bench perf ff3d: --set takes ff3d.KEY=VALUE (e.g. ff3d.random_init=true)")
     rows = []
+    images, _, K = rendered_view_set(args.views)
     for name in [n for n in args.ff3d.split(",") if n]:
         entry = reg.get("ff3d", name)
         _, typed = resolve(sets, {"ff3d": entry.default_conf()})
         model = entry.create(**typed["ff3d"])
-        images, _, K = rendered_view_set(args.views)
         res = ff3d_latency(model, images, None if args.no_intrinsics else K, repeat=args.repeat, warmup=args.warmup)
         rows.append(res)
         print(f"  {name}: median {res['median_ms']:.1f} ms per {args.views}-view call", file=sys.stderr)

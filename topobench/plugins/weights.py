@@ -63,7 +63,8 @@ def find_weights(spec: WeightSpec, configured: str | None = None, key: str = "we
         if p.is_file():
             return p
     if configured:
-        raise UserError(f"{spec.preset}: weights file {configured} ({section}.{key}) does not exist")
+        what = f"has no {spec.filename}" if Path(configured).expanduser().is_dir() else "does not exist"
+        raise UserError(f"{spec.preset}: {configured} ({section}.{key}) {what}")
     return None
 
 

@@ -104,6 +104,8 @@ class HubFF3D(TorchDevice, FF3DModel):
     imports: dict[str, str] = {}
 
     def modules(self) -> dict[str, Any]:
+        if getattr(self, "_mods", None) is not None:
+            return self._mods
         out = {}
         for key, path in self.imports.items():
             mod, _, attr = path.partition(":")
@@ -113,6 +115,7 @@ class HubFF3D(TorchDevice, FF3DModel):
             except (ImportError, AttributeError) as exc:
                 raise UserError(f"{self.preset} needs its package ({path}: {exc}); install it with: "
                                 f"{self.install}") from None
+        self._mods = out
         return out
 
     def folder(self) -> Path:
