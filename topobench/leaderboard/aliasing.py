@@ -19,7 +19,8 @@ import numpy as np
 
 from topobench.geometry import se2
 
-__all__ = ["Episode", "aliased_frames", "find_episodes", "window_stats", "plot_window_errors", "plot_references"]
+__all__ = ["Episode", "aliased_frames", "find_episodes", "window_stats", "summarise", "plot_window_errors",
+           "plot_references"]
 
 
 @dataclass(frozen=True)
