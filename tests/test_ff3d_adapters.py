@@ -194,6 +194,12 @@ def test_da3_small_end_to_end_on_random_weights(tmp_path, monkeypatch):
         DA3("da3-small", weights=str(bad), device="cpu").infer(images)
     with pytest.raises(FF3DFailure, match="at least 3"):
         model.infer(images[:2])
+    # the *-rays presets' path: poses from the ray head (RANSAC rotation fit) instead of the camera decoder
+    rays = DA3("da3-small", weights=str(tmp_path), device="cpu", process_res=196)
+    rays.use_ray_pose = True
+    T = rays.infer(images).poses
+    np.testing.assert_allclose(T[0], np.eye(4), atol=1e-5)
+    assert rays.fingerprint["use_ray_pose"] is True
 
 
 @pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
