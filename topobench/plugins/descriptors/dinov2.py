@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from topobench.plugins.descriptors.official import _chain
+
 __all__ = ["VIT_ARCHS", "build_dinov2", "build_salad", "build_megaloc", "build_boq_dinov2", "build_cricavpr",
            "build_anyloc", "sinkhorn_log", "remap_megaloc_v1"]
 
@@ -250,15 +252,6 @@ def _ot_aggregator(channels: int = 768, clusters: int = 64, cluster_dim: int = 1
     return OTAggregator()
 
 
-def _named(**parts):
-    from torch import nn
-
-    m = nn.Module()
-    for k, v in parts.items():
-        setattr(m, k, v)
-    return m
-
-
 def build_salad():
     """SALAD (``dino_salad.ckpt``): ``backbone.model`` = DINOv2 ViT-B/14 (with ``mask_token``; final norm
     applied) → patch map + CLS → :func:`_ot_aggregator` (64 × 128 + 256 = 8448-d). 87.99 M parameters."""
@@ -267,7 +260,7 @@ def build_salad():
     class Salad(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.backbone = _named(model=build_dinov2("vitb14"))
+            self.backbone = _chain(model=build_dinov2("vitb14"))
             self.aggregator = _ot_aggregator(cluster_dim=128)
 
         def forward(self, x):
@@ -287,7 +280,7 @@ def build_megaloc():
         def __init__(self) -> None:
             super().__init__()
             self.backbone = build_dinov2("vitb14", mask_token=False)
-            self.aggregator = _named(agg=_ot_aggregator(cluster_dim=256), linear=nn.Linear(16640, 8448))
+            self.aggregator = _chain(agg=_ot_aggregator(cluster_dim=256), linear=nn.Linear(16640, 8448))
 
         def forward(self, x):
             h, w = x.shape[-2:]
@@ -325,7 +318,7 @@ def build_boq_dinov2():
     class BoQDino(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.backbone = _named(dino=build_dinov2("vitb14"))
+            self.backbone = _chain(dino=build_dinov2("vitb14"))
             self.aggregator = boq_aggregator(768, 384)
 
         def forward(self, x):
