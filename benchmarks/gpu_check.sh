@@ -30,6 +30,32 @@ if python -c "import depth_anything_3" 2>/dev/null; then
 else
   echo "depth-anything-3 not installed: DA3 skipped" | tee -a "$OUT/skipped.txt"
 fi
+# the GitHub-installed families (VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R, ZipMap) whose package is here:
+# "ready" (weights found) → real weights; else random init where the architecture is known without its
+# config.json (π³, π³-X, ZipMap) — the others are skipped with the reason
+python - <<'PY' > "$OUT/hub-plan.txt"
+import importlib.util
+from topobench.harness.registry import get_registry
+from topobench.plugins.ff3d.hub import HUB_PRESETS, PACKAGE_OF, RANDOM_CONFIG
+reg = get_registry()
+for p in HUB_PRESETS:
+    if importlib.util.find_spec(PACKAGE_OF[p]) is None:
+        print(p, "no-package")
+    elif reg.get("ff3d", p).status_text() == "ready":
+        print(p, "weights")
+    else:
+        print(p, "random" if p in RANDOM_CONFIG else "no-config")
+PY
+while read -r preset plan; do
+  case "$plan" in
+    weights) extra=() ;;
+    random) extra=(--set ff3d.random_init=true) ;;
+    no-package) echo "$preset: package not installed, skipped" | tee -a "$OUT/skipped.txt"; continue ;;
+    *) echo "$preset: no weights and no known config.json for a random build, skipped" | tee -a "$OUT/skipped.txt"; continue ;;
+  esac
+  timeout 240 bench perf ff3d --ff3d "$preset" --repeat 3 "${extra[@]}" --json "$OUT/ff3d-$preset.json" \
+    | tee "$OUT/ff3d-$preset.txt" || { echo "$preset: failed or timed out"; rc=1; }
+done < "$OUT/hub-plan.txt"
 
 # the offline pipeline's GPU path: effnet-gem descriptors on CUDA equal the CPU ones
 python - <<'PY' | tee "$OUT/effnet-gem-cuda.txt" || rc=1

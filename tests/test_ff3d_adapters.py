@@ -203,6 +203,28 @@ def test_da3_small_end_to_end_on_random_weights(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
+def test_every_da3_preset_can_import_what_its_network_is_built_from(monkeypatch):
+    """The giant configurations build a Gaussian-splatting adapter whose module imports evo: every module a
+    preset's configuration names must import with the da3 extra (building the giants takes ~30 s each here)."""
+    import importlib
+
+    from topobench.plugins.ff3d.da3 import DA3_PRESETS, build_da3_network, config_modules
+
+    for preset, (config, *_rest) in DA3_PRESETS.items():
+        mods = config_modules(config)
+        assert mods and all(m.startswith("depth_anything_3.") for m in mods), preset
+        for m in mods:
+            importlib.import_module(m)
+    assert "depth_anything_3.model.gs_adapter" in config_modules("da3-giant")
+    assert "depth_anything_3.model.gs_adapter" not in config_modules("da3-small")
+    # a module that cannot be imported is one clear error naming it and the install command
+    blocked = config_modules("da3-small")[-1]
+    monkeypatch.setitem(sys.modules, blocked, None)
+    with pytest.raises(UserError, match=f"imports '{blocked}'.*topobench\\[da3\\]"):
+        build_da3_network("da3-small")
+
+
+@pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
 def test_da3_conformance_with_real_weights_when_present():
     from topobench.plugins.ff3d.da3 import weight_spec
     from topobench.plugins.weights import find_weights
@@ -473,3 +495,160 @@ def test_hub_adapters_without_package_or_weights_say_what_to_do(tmp_path, monkey
     monkeypatch.setenv("HF_HOME", str(tmp_path / "hf-home"))
     with pytest.raises(UserError, match=r"pi3 needs its weights model\.safetensors.*huggingface\.co/yyfz233/Pi3"):
         hub.create("pi3")
+
+
+# ------------------------------------------------------------------------------------------------- ZipMap
+def _zipmap_stand_in(monkeypatch, c2w):
+    """A real (tiny) torch module under ZipMap's import path: its state dict loads for real, its forward
+    records the input and calls a ``torch.compile``d function with a counting backend."""
+    import torch
+
+    seen = {"compiled": 0, "configs": []}
+
+    def backend(gm, example_inputs):
+        seen["compiled"] += 1
+        return gm.forward
+
+    @torch.compile(backend=backend)
+    def ttt_update(x):   # stands for ZipMap's compiled test-time-training step
+        return x * 2.0 + 1.0
+
+    class ZipMap(torch.nn.Module):
+        def __init__(self, **config):
+            super().__init__()
+            seen["configs"].append(config)
+            self.camera_head = torch.nn.Linear(4, 9)
+            self.depth_head = torch.nn.Linear(4, 2)
+
+        def forward(self, images):
+            seen["x"] = images
+            ttt_update(torch.ones(3))
+            return {"pose_enc": torch.zeros(1, images.shape[1], 9)}
+
+    def decode(pose_enc, hw):
+        seen["hw"] = tuple(hw)
+        return torch.from_numpy(C.se3_inverse(c2w)[None, :, :3, :]), None   # ZipMap: camera-from-world
+
+    _stand_in(monkeypatch, {"zipmap.models.ZipMap": {"ZipMap": ZipMap},
+                            "zipmap.utils.pose_enc": {"pose_encoding_to_extri_intri": decode}})
+    return ZipMap, seen
+
+
+def test_zipmap_adapter_builds_the_demo_config_inverts_w2c_and_loads_the_checkpoint(monkeypatch, tmp_path):
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    c2w = _truth()
+    ZipMap, seen = _zipmap_stand_in(monkeypatch, c2w)
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path / "none"))
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf-home"))
+    with pytest.raises(UserError, match=r"checkpoint_aff_inv\.pt.*huggingface\.co/coast01/ZipMap/resolve/main/"
+                                        r"checkpoint_aff_inv\.pt"):
+        hub.create("zipmap")
+    torch.manual_seed(1)
+    net = ZipMap()
+    model_sd = {k: v.clone() for k, v in net.state_dict().items()}
+    ema_sd = {k: v + 1.0 for k, v in model_sd.items()}
+    ckpt = tmp_path / "checkpoint_aff_inv.pt"
+    torch.save({"model": model_sd, "ema": ema_sd, "epoch": 3}, ckpt)
+    images = [np.full((240, 320, 3), 255, np.uint8)] * 5
+    model = hub.create("zipmap", weights=str(ckpt), device="cpu")
+    out = model.infer(images)
+    _check(out, c2w)
+    assert tuple(seen["x"].shape) == (1, 5, 3, 392, 518) and seen["hw"] == (392, 518) and float(seen["x"].max()) == 1
+    cfg = seen["configs"][-1]
+    assert cfg["other_config"]["affine_invariant"] is True and cfg["ttt_config"]["params"]["head_dim"] == 1024
+    torch.testing.assert_close(model.model().camera_head.weight, model_sd["camera_head.weight"])
+    assert seen["compiled"] == 0   # "auto" on CPU: the compiled layers run eagerly
+    assert model.fingerprint["ema"] is False and len(model.fingerprint["weights_sha256"]) == 64
+    # the EMA weights on request
+    ema = hub.create("zipmap", weights=str(ckpt), device="cpu", ema=True)
+    torch.testing.assert_close(ema.model().camera_head.weight, ema_sd["camera_head.weight"])
+    assert ema.fingerprint != model.fingerprint
+    # the reference-view checkpoint runs with affine_invariant off
+    ref = tmp_path / "checkpoint_with_ref_view.pt"
+    torch.save({"model": model_sd}, ref)
+    hub.create("zipmap-ref", weights=str(ref), device="cpu").infer(images)
+    assert seen["configs"][-1]["other_config"]["affine_invariant"] is False
+    with pytest.raises(UserError, match="no 'ema'"):
+        hub.create("zipmap-ref", weights=str(ref), device="cpu", ema=True).infer(images)
+    # "on" compiles even on CPU
+    hub.create("zipmap", weights=str(ckpt), device="cpu", compile="on").infer(images)
+    assert seen["compiled"] == 1
+
+
+def test_zipmap_refuses_missing_tensors_and_reports_unexpected_ones(monkeypatch, tmp_path):
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    ZipMap, _ = _zipmap_stand_in(monkeypatch, _truth())
+    sd = ZipMap().state_dict()
+    images = [np.zeros((240, 320, 3), np.uint8)] * 5
+    extra = tmp_path / "extra.pt"
+    torch.save({"model": {**sd, "nvs_head.weight": torch.zeros(3)}}, extra)   # a head this config does not build
+    model = hub.create("zipmap", weights=str(extra), device="cpu")
+    model.infer(images)
+    assert model.dropped == ["nvs_head.weight"]
+    with pytest.raises(UserError, match="unexpected nvs_head.weight"):
+        hub.create("zipmap", weights=str(extra), device="cpu", unexpected="error").infer(images)
+    short = tmp_path / "short.pt"
+    torch.save({"model": {k: v for k, v in sd.items() if not k.startswith("depth_head")}}, short)
+    with pytest.raises(UserError, match="missing depth_head.weight"):
+        hub.create("zipmap", weights=str(short), device="cpu").infer(images)
+    with pytest.raises(UserError, match="ff3d.compile"):
+        hub.create("zipmap", weights=str(extra), compile="sometimes")
+
+
+def test_zipmap_presets_are_registered_with_their_keys(monkeypatch):
+    from topobench.harness.registry import build_registry
+
+    reg = build_registry(entry_points=False)
+    for preset in ("zipmap", "zipmap-ref"):
+        entry = reg.get("ff3d", preset)
+        conf = entry.default_conf()
+        assert conf["preset"] == preset and {"ema", "compile", "unexpected", "random_init", "config"} <= set(conf)
+        if importlib.util.find_spec("zipmap") is None:
+            assert entry.status_text().startswith("needs package: git clone https://github.com/TooCoolLa/ZipMap")
+
+
+# ------------------------------------------------------------------------------------------- random init
+def test_random_init_builds_the_documented_architecture_without_weights(monkeypatch, tmp_path):
+    import json
+
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    built = []
+
+    class Net(torch.nn.Module):
+        def __init__(self, **kw):
+            super().__init__()
+            built.append(kw)
+            self.w = torch.nn.Linear(2, 2)
+
+        def forward(self, x):
+            return {"camera_poses": torch.from_numpy(_truth())[None]}
+
+    _stand_in(monkeypatch, {"pi3.models.pi3x": {"Pi3X": Net}, "vggt.models.vggt": {"VGGT": Net},
+                            "vggt.utils.pose_enc": {"pose_encoding_to_extri_intri": None}})
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path / "none"))
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf-home"))
+    a = hub.create("pi3x", random_init=True, device="cpu")   # no weights anywhere: not an error
+    _check(a.infer([np.zeros((240, 320, 3), np.uint8)] * 5), _truth())
+    assert built == [{"use_multimodal": False}]
+    b = hub.create("pi3x", random_init=True, device="cpu")
+    torch.testing.assert_close(a.model().w.weight, b.model().w.weight)   # seeded: the same network twice
+    assert a.fingerprint["weights_sha256"] == "random-init" and a.random_init
+    # VGGT's released configuration is not known without its config.json: say so
+    with pytest.raises(UserError, match=r"ff3d\.config=config\.json.*huggingface\.co/facebook/VGGT-1B"):
+        hub.create("vggt", random_init=True)
+    cfg = tmp_path / "config.json"
+    cfg.write_text(json.dumps({"img_size": 518, "embed_dim": 1024}))
+    hub.create("vggt", random_init=True, config=str(cfg), device="cpu").model()
+    assert built[-1] == {"img_size": 518, "embed_dim": 1024}
+    cfg.write_text("[1, 2]")
+    with pytest.raises(UserError, match="not an object"):
+        hub.create("vggt", random_init=True, config=str(cfg))

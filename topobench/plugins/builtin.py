@@ -63,7 +63,7 @@ def _ff3d(registry: Registry) -> None:
 
 
 def _hub_ff3d(registry: Registry) -> None:
-    """VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R (topobench.plugins.ff3d.hub; packages install from GitHub)."""
+    """VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R, ZipMap (topobench.plugins.ff3d.hub; packages install from GitHub)."""
     import importlib.util
 
     from topobench.plugins.ff3d.hub import HUB_PRESETS, PACKAGE_OF, hub_weight_spec
@@ -73,12 +73,15 @@ def _hub_ff3d(registry: Registry) -> None:
         def status(conf: dict) -> str:
             if importlib.util.find_spec(PACKAGE_OF[preset]) is None:
                 return f"needs package: {HUB_PRESETS[preset][3]}"
+            if conf.get("random_init"):
+                return "ready"
             return weights_status(hub_weight_spec(preset))(conf)
 
         return status
 
-    for preset, (_, repo, licence, _) in HUB_PRESETS.items():
-        registry.add_ff3d(preset, "topobench.plugins.ff3d.hub:create", conf={"preset": preset},
+    for preset, (cls, repo, licence, _) in HUB_PRESETS.items():
+        extra = {"ema": False, "compile": "auto", "unexpected": "warn"} if cls == "ZipMapAdapter" else {}
+        registry.add_ff3d(preset, "topobench.plugins.ff3d.hub:create", conf={"preset": preset, **extra},
                           status=status_of(preset), description=f"{preset} ({repo}; weights {licence})")
 
 

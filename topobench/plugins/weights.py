@@ -157,21 +157,29 @@ def _fill_tied(own: dict[str, Any], state: dict[str, Any]) -> dict[str, Any]:
 
 
 def load_strict(model, path: Path, spec: WeightSpec | None = None, verify: bool = True,
-                remap: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> str:
+                remap: Callable[[dict[str, Any]], dict[str, Any]] | None = None, *, state: Any = None,
+                drop_unexpected: list[str] | None = None) -> str:
     """Load ``path`` into ``model`` strictly (after unwrapping and the optional ``remap`` of a known older key
     layout); returns the file's sha256. A known published checksum that does not match is an error
-    (``verify``); an unknown one is only reported by the caller."""
+    (``verify``); an unknown one is only reported by the caller. ``state``: the file's content already read
+    (and a sub-dictionary picked, e.g. a checkpoint's ``ema``). ``drop_unexpected``: a list that receives the
+    file's keys the model does not have, which are then ignored instead of refused (ZipMap's checkpoints, which
+    its official code loads with ``strict=False``) — a missing key is refused either way."""
     sha = sha256_of(path)
     if verify and spec is not None and spec.sha256 and sha != spec.sha256:
         raise UserError(f"{path}: sha256 {sha[:12]}… does not match the published {spec.sha256[:12]}… of "
                         f"{spec.filename} ({spec.source})")
-    state = _unwrap(read_state(path))
+    state = _unwrap(read_state(path) if state is None else state)
     if remap is not None:
         state = remap(state)
     own = model.state_dict()
     state = _fill_tied(own, state)
     missing = [k for k in own if k not in state]
     unexpected = [k for k in state if k not in own]
+    if drop_unexpected is not None and unexpected:
+        drop_unexpected.extend(unexpected)
+        state = {k: v for k, v in state.items() if k in own}
+        unexpected = []
     if missing or unexpected:
         show = lambda ks: ", ".join(ks[:5]) + (f" … ({len(ks)} in all)" if len(ks) > 5 else "")  # noqa: E731
         raise UserError(f"{path} does not fit {spec.preset if spec else 'the model'}: "

@@ -87,10 +87,38 @@ def _import_da3():
     return create_object, load_config, MODEL_REGISTRY
 
 
+def config_modules(config: str) -> list[str]:
+    """The modules a packaged configuration instantiates from (its ``__object__.path`` entries, in order).
+    The giant configurations' Gaussian-splatting adapter imports ``evo`` at module level, which is why the
+    ``da3`` extra lists it although no pose is computed with it."""
+    from omegaconf import OmegaConf
+
+    _, load_config, registry = _import_da3()
+    out: list[str] = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            obj = node.get("__object__")
+            if isinstance(obj, dict) and obj.get("path") and obj["path"] not in out:
+                out.append(obj["path"])
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(OmegaConf.to_container(load_config(registry[config]), resolve=True))
+    return out
+
+
 def build_da3_network(config: str):
     """The randomly initialised DA3 network of a packaged configuration (``da3-small`` … )."""
     create_object, load_config, registry = _import_da3()
-    return create_object(load_config(registry[config]))
+    try:
+        return create_object(load_config(registry[config]))
+    except ModuleNotFoundError as exc:
+        raise UserError(f"the DA3 network {config} imports {exc.name!r}, which is not installed; install it with: "
+                        f"{INSTALL}") from None
 
 
 class DA3(TorchDevice, FF3DModel):

@@ -1,5 +1,5 @@
 """FF3D adapters for the models whose code installs from GitHub (not on PyPI): VGGT, π³ / π³-X, MapAnything,
-Fast3R, DUSt3R (``reference/ff3d.md`` §3–§7; paper ``tab:geometry_ablation``).
+Fast3R, DUSt3R, ZipMap (``reference/ff3d.md`` §3–§8; paper ``tab:geometry_ablation``).
 
 Each adapter imports its package lazily (a missing package is one clear error naming the install command),
 loads the model with the package's own ``from_pretrained`` from a **local** Hugging Face folder (found as for
@@ -11,14 +11,28 @@ on CUDA; fp32 on CPU.
 
 These adapters follow the packages' documented APIs; without the packages and weights (not installable here)
 they are tested against stand-in modules that return analytic poses in each native convention, so the
-conversion and re-anchoring are checked, not the networks. ZipMap is not here: its model configuration is only
-given in a demo script, and its checkpoints load with ``strict=False`` (reference §8).
+conversion and re-anchoring are checked, not the networks.
+
+``random_init=True`` builds a network without weights, for latency only (``bench perf ff3d``, gpu_check.sh:
+latency does not depend on weight values; the poses are meaningless and the fingerprint says so). The network
+is ``cls(**config)`` with ``config`` read from ``--set ff3d.config=FILE.json`` (e.g. the Hugging Face folder's
+``config.json``, which is what ``from_pretrained`` passes to the constructor) or, where the released
+architecture is the constructor's own, the preset's documented default (:data:`RANDOM_CONFIG`); the torch
+generator is seeded (0) so two random builds are the same network.
+
+ZipMap has no ``from_pretrained`` flow: its model configuration is given in the official demo, and the demo
+loads the checkpoint's ``model`` (or ``ema``) state dict with ``strict=False``. Here a checkpoint that leaves
+any parameter of the configured network **missing** is refused (a missing head would run on random weights);
+keys the network does not have (heads it was trained with but does not build) are dropped, counted in the
+fingerprint and reported — or refused with ``--set ff3d.unexpected=error``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib
+import json
+import logging
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -32,7 +46,13 @@ from topobench.plugins.ff3d.convert import to_query_frame
 from topobench.plugins.weights import WeightSpec, require_weights
 
 __all__ = ["HUB_PRESETS", "HubFF3D", "VGGTAdapter", "Pi3Adapter", "MapAnythingAdapter", "Fast3RAdapter",
-           "DUSt3RAdapter", "vggt_size", "pi3_size", "hub_weight_spec"]
+           "DUSt3RAdapter", "ZipMapAdapter", "ZIPMAP_CONFIG", "RANDOM_CONFIG", "vggt_size", "pi3_size",
+           "hub_weight_spec"]
+
+log = logging.getLogger(__name__)
+_ZIPMAP_INSTALL = ("git clone https://github.com/TooCoolLa/ZipMap && pip install --no-deps -e ZipMap (the code is "
+                   "in this fork; its pyproject pins torch==2.6.0 and a demo stack, so install what its imports "
+                   "report missing by hand)")
 
 #: preset → (adapter class name, Hugging Face repository, licence, install command)
 HUB_PRESETS: dict[str, tuple[str, str, str, str]] = {
@@ -47,11 +67,40 @@ HUB_PRESETS: dict[str, tuple[str, str, str, str]] = {
                "setup.py lists only the top-level package)"),
     "dust3r": ("DUSt3RAdapter", "naver/DUSt3R_ViTLarge_BaseDecoder_512_dpt", "CC BY-NC-SA 4.0",
                "git clone --recursive https://github.com/naver/dust3r and put it on PYTHONPATH"),
+    "zipmap": ("ZipMapAdapter", "coast01/ZipMap", "licence not stated (code Apache-2.0)", _ZIPMAP_INSTALL),
+    "zipmap-ref": ("ZipMapAdapter", "coast01/ZipMap", "licence not stated (code Apache-2.0)", _ZIPMAP_INSTALL),
+}
+
+#: presets whose weights are one checkpoint file, not a ``from_pretrained`` folder (reference §8: ZipMap's main
+#: checkpoint has no reference view; ``checkpoint_with_ref_view.pt`` runs with ``affine_invariant`` off)
+HUB_FILES: dict[str, str] = {"zipmap": "checkpoint_aff_inv.pt", "zipmap-ref": "checkpoint_with_ref_view.pt"}
+
+#: ZipMap's network configuration as given in the official demo (demo_gradio_zipmap.py at 845c0a2)
+ZIPMAP_CONFIG: dict[str, Any] = {
+    "img_size": 518, "patch_size": 14, "embed_dim": 1024,
+    "enable_camera": True, "enable_local_point": True, "enable_depth": True,
+    "ttt_config": {"ttt_mode": True, "params": {"bias": True, "head_dim": 1024, "inter_multi": 2, "base_lr": 0.01,
+                                                 "muon_update_steps": 5, "use_gate_fn": True}},
+    "other_config": {"use_gradient_checkpointing_local_point": False, "use_gradient_checkpointing_depth": False,
+                     "affine_invariant": True},
+}
+
+#: random-init constructor arguments where the released architecture is known without its config.json:
+#: π³ and π³-X are built as ``Pi3()`` / ``Pi3X(use_multimodal=False)`` before their released checkpoints are
+#: loaded (official benchmark_capacity.py); ZipMap from its demo configuration. The others need
+#: ``--set ff3d.config=config.json`` (the one of their Hugging Face folder).
+RANDOM_CONFIG: dict[str, dict[str, Any]] = {
+    "pi3": {}, "pi3x": {"use_multimodal": False},
+    "zipmap": ZIPMAP_CONFIG,
+    "zipmap-ref": {**ZIPMAP_CONFIG, "other_config": {**ZIPMAP_CONFIG["other_config"], "affine_invariant": False}},
 }
 
 
 def hub_weight_spec(preset: str) -> WeightSpec:
     _, repo, licence, _ = HUB_PRESETS[preset]
+    if preset in HUB_FILES:
+        name = HUB_FILES[preset]
+        return WeightSpec(preset, name, f"https://huggingface.co/{repo}/resolve/main/{name}", licence, hf_repo=repo)
     return WeightSpec(preset, "model.safetensors", f"https://huggingface.co/{repo} (the whole folder)", licence,
                       hf_repo=repo)
 
@@ -84,20 +133,27 @@ class HubFF3D(TorchDevice, FF3DModel):
     identity_is_failure = False
     #: run the call under ``torch.inference_mode`` (DUSt3R: no — its global alignment optimises with autograd)
     inference_mode = True
-    default_conf: dict[str, Any] = {"preset": "", "weights": None, "device": "auto", "half": True, "min_views": 3}
+    default_conf: dict[str, Any] = {"preset": "", "weights": None, "device": "auto", "half": True, "min_views": 3,
+                                    "random_init": False, "config": None}
+    #: the class built for ``random_init`` (a key of :attr:`imports`)
+    network = "cls"
 
     def __init__(self, preset: str, weights: str | None = None, device: str = "auto", half: bool = True,
-                 min_views: int = 3) -> None:
+                 min_views: int = 3, random_init: bool = False, config: str | None = None) -> None:
         if preset not in HUB_PRESETS:
             raise UserError(f"unknown FF3D preset {preset!r}; presets: {', '.join(HUB_PRESETS)}")
         self.name, self.preset = preset, preset
         _, self.repo, self.licence, self.install = HUB_PRESETS[preset]
         self.spec = hub_weight_spec(preset)
         self.weights, self._device, self.half, self.min_views = weights, device, bool(half), int(min_views)
+        self.random_init, self.config = bool(random_init), config
         self._model = None
         self._sha: str | None = None
         self.modules()   # a missing package fails here, before any work
-        require_weights(self.spec, weights, section="ff3d")
+        if self.random_init:
+            self.network_config()   # a random build without a known configuration fails here too
+        else:
+            require_weights(self.spec, weights, section="ff3d")
 
     # -------------------------------------------------------------------------------- plumbing
     #: modules the adapter needs (name → import path)
@@ -123,8 +179,34 @@ class HubFF3D(TorchDevice, FF3DModel):
 
     def model(self):
         if self._model is None:
-            self._model = self.load(self.modules(), self.folder())
+            self._model = (self.build_random(self.modules()) if self.random_init else
+                           self.load(self.modules(), self.folder()))
         return self._model
+
+    def network_config(self) -> dict[str, Any]:
+        """The constructor arguments of a random build: ``ff3d.config`` (a JSON file) or the preset's default."""
+        if self.config:
+            path = Path(self.config).expanduser()
+            try:
+                conf = json.loads(path.read_text())
+            except (OSError, ValueError) as exc:
+                raise UserError(f"{self.preset}: cannot read ff3d.config {path}: {exc}") from None
+            if not isinstance(conf, dict):
+                raise UserError(f"{self.preset}: ff3d.config {path} holds a {type(conf).__name__}, not an object")
+            return conf
+        if self.preset not in RANDOM_CONFIG:
+            raise UserError(f"{self.preset}: random_init needs the network's configuration: pass --set "
+                            f"ff3d.config=config.json (the config.json of https://huggingface.co/{self.repo})")
+        return json.loads(json.dumps(RANDOM_CONFIG[self.preset]))   # a deep copy
+
+    def build_random(self, mods: dict[str, Any]):
+        """``cls(**config)`` on a seeded torch generator (latency checks only)."""
+        import torch
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(0)
+            model = mods[self.network](**self.network_config())
+        return model.eval().to(self.device)
 
     # ------------------------------------------------------------------------------- per model
     def load(self, mods: dict[str, Any], folder: Path):
@@ -151,6 +233,9 @@ class HubFF3D(TorchDevice, FF3DModel):
 
     @property
     def fingerprint(self) -> dict[str, Any]:
+        if self.random_init:
+            return {"name": self.preset, "input_size": list(self.input_size), "weights_sha256": "random-init",
+                    "config": self.network_config(), "code": 1}
         if self._sha is None:
             from topobench.plugins.weights import sha256_of
 
@@ -175,17 +260,23 @@ class VGGTAdapter(HubFF3D):
 
     native = "w2c"
     input_size = (518, 392)
+    network = "VGGT"
     imports = {"VGGT": "vggt.models.vggt:VGGT", "decode": "vggt.utils.pose_enc:pose_encoding_to_extri_intri"}
 
     def load(self, mods, folder):
         return mods["VGGT"].from_pretrained(str(folder)).eval().to(self.device)
 
-    def predict(self, mods, model, images):
+    def vggt_input(self, images: list[np.ndarray]):
+        """(1, S, 3, H, W) in [0, 1]: width 518, height a multiple of 14 centre-cropped to ≤ 518 (VGGT's and
+        ZipMap's ``load_and_preprocess_images``, crop mode)."""
         h, w = images[0].shape[:2]
         W, H, Hc = vggt_size(w, h)
         x = self._tensor01(images, (W, H))
         top = (H - Hc) // 2
-        x = x[:, :, top:top + Hc].to(self.device)[None]
+        return x[:, :, top:top + Hc].to(self.device)[None]
+
+    def predict(self, mods, model, images):
+        x = self.vggt_input(images)
         pred = model(x)
         extri, _ = mods["decode"](pred["pose_enc"], x.shape[-2:])
         return extri[0].float().cpu().numpy()
@@ -222,6 +313,7 @@ class MapAnythingAdapter(HubFF3D):
     with AMP; per view ``camera_poses`` (B, 4, 4) **c2w**, frame of view 0, metric."""
 
     input_size = (518, 392)
+    network = "MapAnything"
     imports = {"MapAnything": "mapanything.models:MapAnything", "prep": "mapanything.utils.image:preprocess_inputs"}
 
     def load(self, mods, folder):
@@ -259,6 +351,7 @@ class Fast3RAdapter(HubFF3D):
 
     identity_is_failure = True
     input_size = (512, 384)
+    network = "Fast3R"
     imports = {"Fast3R": "fast3r.models.fast3r:Fast3R",
                "Module": "fast3r.models.multiview_dust3r_module:MultiViewDUSt3RLitModule",
                "inference": "fast3r.dust3r.inference_multiview:inference",
@@ -266,6 +359,11 @@ class Fast3RAdapter(HubFF3D):
 
     def load(self, mods, folder):
         model = mods["Fast3R"].from_pretrained(str(folder)).to(self.device)
+        mods["Module"].load_for_inference(model)
+        return model.eval()
+
+    def build_random(self, mods):
+        model = super().build_random(mods)
         mods["Module"].load_for_inference(model)
         return model.eval()
 
@@ -289,6 +387,7 @@ class DUSt3RAdapter(HubFF3D):
 
     input_size = (512, 384)
     inference_mode = False
+    network = "Model"
     imports = {"Model": "dust3r.model:AsymmetricCroCo3DStereo", "load_images": "dust3r.utils.image:load_images",
                "make_pairs": "dust3r.image_pairs:make_pairs", "inference": "dust3r.inference:inference",
                "global_aligner": "dust3r.cloud_opt:global_aligner", "Mode": "dust3r.cloud_opt:GlobalAlignerMode"}
@@ -314,6 +413,65 @@ class DUSt3RAdapter(HubFF3D):
         return scene.get_im_poses().detach().float().cpu().numpy()
 
 
+class ZipMapAdapter(VGGTAdapter):
+    """ZipMap (coast01/ZipMap; reference §8): ``ZipMap(**ZIPMAP_CONFIG)`` (``affine_invariant`` off for
+    ``zipmap-ref``), the checkpoint's ``model`` state dict (``ema`` with ``--set ff3d.ema=true``), VGGT-style
+    input (1, S, 3, H, W) in [0, 1] at width 518; ``pose_enc`` → the package's ``pose_encoding_to_extri_intri``
+    → **w2c** (B, S, 3, 4); no reference view in the main checkpoint (re-anchored on the query, as the demo's
+    ``align_first_view``). Its test-time-training layers are ``torch.compile``d: ``compile`` "auto" compiles on
+    CUDA only (the first calls are slow; ``bench perf ff3d`` discards a warm-up call) and runs them eagerly on
+    CPU; "on" / "off" force it."""
+
+    network = "ZipMap"
+    imports = {"ZipMap": "zipmap.models.ZipMap:ZipMap", "decode": "zipmap.utils.pose_enc:pose_encoding_to_extri_intri"}
+    default_conf: dict[str, Any] = {**HubFF3D.default_conf, "ema": False, "compile": "auto", "unexpected": "warn"}
+
+    def __init__(self, preset: str, ema: bool = False, compile: str = "auto", unexpected: str = "warn",
+                 **conf: Any) -> None:
+        if compile not in ("auto", "on", "off"):
+            raise UserError(f"{preset}: ff3d.compile is auto, on or off, not {compile!r}")
+        if unexpected not in ("warn", "error"):
+            raise UserError(f"{preset}: ff3d.unexpected is warn or error, not {unexpected!r}")
+        self.ema, self.compile, self.unexpected = bool(ema), compile, unexpected
+        self.dropped: list[str] = []
+        super().__init__(preset, **conf)
+
+    def load(self, mods, folder):
+        from topobench.plugins.weights import load_strict, read_state
+
+        path = require_weights(self.spec, self.weights, section="ff3d")
+        model = mods["ZipMap"](**self.network_config())
+        raw = read_state(path)
+        pick = "ema" if self.ema else "model"
+        if self.ema and not (isinstance(raw, dict) and isinstance(raw.get("ema"), dict)):
+            raise UserError(f"{path}: ff3d.ema=true but the checkpoint has no 'ema' state dict")
+        state = raw[pick] if isinstance(raw, dict) and isinstance(raw.get(pick), dict) else raw
+        self.dropped = []
+        self._sha = load_strict(model, path, self.spec, state=state,
+                                drop_unexpected=None if self.unexpected == "error" else self.dropped)
+        if self.dropped:
+            log.warning("%s: %d checkpoint tensors the configured network does not have were ignored (e.g. %s)",
+                        self.preset, len(self.dropped), ", ".join(self.dropped[:3]))
+        return model.eval().to(self.device)
+
+    def compiling(self) -> bool:
+        return self.compile == "on" or (self.compile == "auto" and self.device.startswith("cuda"))
+
+    def predict(self, mods, model, images):
+        import torch
+
+        eager = contextlib.nullcontext() if self.compiling() else torch.compiler.set_stance("force_eager")
+        with eager:
+            return super().predict(mods, model, images)
+
+    @property
+    def fingerprint(self) -> dict[str, Any]:
+        out = super().fingerprint
+        if not self.random_init:
+            out.update(ema=self.ema, config=self.network_config())
+        return out
+
+
 def create(preset: str, **conf: Any) -> HubFF3D:
     """The registry factory: ``preset`` picks the adapter class."""
     if preset not in HUB_PRESETS:
@@ -325,4 +483,4 @@ create.default_conf = HubFF3D.default_conf   # type: ignore[attr-defined]  # the
 
 #: the top-level module each preset's package provides (status probes look for it without importing)
 PACKAGE_OF = {"vggt": "vggt", "pi3": "pi3", "pi3x": "pi3", "mapanything": "mapanything", "fast3r": "fast3r",
-              "dust3r": "dust3r"}
+              "dust3r": "dust3r", "zipmap": "zipmap", "zipmap-ref": "zipmap"}
