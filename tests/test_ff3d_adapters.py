@@ -194,6 +194,20 @@ def test_da3_small_end_to_end_on_random_weights(tmp_path, monkeypatch):
         DA3("da3-small", weights=str(bad), device="cpu").infer(images)
     with pytest.raises(FF3DFailure, match="at least 3"):
         model.infer(images[:2])
+    # bench weights: listed with its direct URL, verified by a strict load into the packaged architecture
+    from tests.conftest import run_bench
+
+    (tmp_path / "w" / "da3-small").mkdir(parents=True)
+    (tmp_path / "w" / "da3-small" / "model.safetensors").write_bytes((tmp_path / "model.safetensors").read_bytes())
+    (tmp_path / "w" / "da3-base").mkdir()
+    (tmp_path / "w" / "da3-base" / "model.safetensors").write_bytes((tmp_path / "model.safetensors").read_bytes())
+    env = {"TOPOBENCH_WEIGHTS": str(tmp_path / "w")}
+    listing = run_bench("weights", "list", "--preset", "da3-small", env=env)
+    assert "huggingface.co/depth-anything/DA3-SMALL/resolve/main/model.safetensors" in listing.stdout
+    ok = run_bench("weights", "verify", "--preset", "da3-small", env=env)
+    assert ok.returncode == 0 and "strict load ok" in ok.stdout, ok.stdout + ok.stderr
+    wrong = run_bench("weights", "verify", "--preset", "da3-base", env=env)   # a small file under the base preset
+    assert wrong.returncode == 1 and "FAILS" in wrong.stdout
     # the *-rays presets' path: poses from the ray head (RANSAC rotation fit) instead of the camera decoder
     rays = DA3("da3-small", weights=str(tmp_path), device="cpu", process_res=196)
     rays.use_ray_pose = True
@@ -578,7 +592,7 @@ def test_zipmap_adapter_builds_the_demo_config_inverts_w2c_and_loads_the_checkpo
     assert seen["compiled"] == 1
 
 
-def test_zipmap_refuses_missing_tensors_and_reports_unexpected_ones(monkeypatch, tmp_path):
+def test_zipmap_refuses_missing_tensors_and_reports_unexpected_ones(monkeypatch, tmp_path, capsys):
     import torch
 
     from topobench.plugins.ff3d import hub
@@ -599,6 +613,17 @@ def test_zipmap_refuses_missing_tensors_and_reports_unexpected_ones(monkeypatch,
         hub.create("zipmap", weights=str(short), device="cpu").infer(images)
     with pytest.raises(UserError, match="ff3d.compile"):
         hub.create("zipmap", weights=str(extra), compile="sometimes")
+    # bench weights verify loads it through the adapter (in process: the stand-in package lives here)
+    from topobench.harness.cli import main
+
+    (tmp_path / "w" / "zipmap").mkdir(parents=True)
+    (tmp_path / "w" / "zipmap" / "checkpoint_aff_inv.pt").write_bytes(short.read_bytes())
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path / "w"))
+    assert main(["weights", "verify", "--preset", "zipmap"]) == 1
+    assert "FAILS" in capsys.readouterr().out
+    (tmp_path / "w" / "zipmap" / "checkpoint_aff_inv.pt").write_bytes(extra.read_bytes())
+    assert main(["weights", "verify", "--preset", "zipmap"]) == 0
+    assert "1 the configuration does not build dropped (e.g. nvs_head.weight)" in capsys.readouterr().out
 
 
 def test_zipmap_presets_are_registered_with_their_keys(monkeypatch):

@@ -68,7 +68,9 @@ def da3_input_size(width: int, height: int, process_res: int = 504) -> tuple[int
 
 def weight_spec(preset: str) -> WeightSpec:
     cfg, repo, licence, _ = DA3_PRESETS[preset]
-    return WeightSpec(preset, "model.safetensors", f"https://huggingface.co/{repo}", licence, hf_repo=repo)
+    # the network is built from the packaged config: only the tensors file is needed (a direct URL: fetchable)
+    return WeightSpec(preset, "model.safetensors", f"https://huggingface.co/{repo}/resolve/main/model.safetensors",
+                      licence, hf_repo=repo)
 
 
 def _strip_hub_prefix(state: dict[str, Any]) -> dict[str, Any]:
