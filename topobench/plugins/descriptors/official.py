@@ -539,13 +539,15 @@ class OfficialDescriptor(Descriptor):
                     model, require_weights(self.extra_specs[0], self.centers, key="centers"))
             else:
                 from topobench.plugins.descriptors.dinov2 import remap_megaloc_v1
+                from topobench.plugins.weights import read_state
 
-                self._sha = load_strict(model, path, self.spec,
+                raw = read_state(path)   # read once: ImRet's normalisation is in the same file's "meta"
+                self._sha = load_strict(model, path, self.spec, state=raw,
                                         remap=remap_megaloc_v1 if self.family == "megaloc" else None)
-            if self.family == "imret":
-                meta = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
-                self.mean = tuple(meta.get("mean", MEAN))
-                self.std = tuple(meta.get("std", STD))
+                if self.family == "imret":
+                    meta = raw.get("meta", {}) if isinstance(raw, dict) else {}
+                    self.mean = tuple(meta.get("mean", MEAN))
+                    self.std = tuple(meta.get("std", STD))
             self._dev = ("cuda" if torch.cuda.is_available() else "cpu") if self._device == "auto" else self._device
             self._model = model.eval().to(self._dev)
         return self._model
