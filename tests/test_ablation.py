@@ -47,3 +47,14 @@ def test_plot_map_draws_the_topometric_map(tmp_path):
     assert img.shape[:2] == (600, 700) and img[..., :3].std() > 0.05
     proc = run_bench("plot", "map", "--method", "allom", "-o", tmp_path / "a.png")
     assert proc.returncode == 2 and "does not build a topometric map" in proc.stderr
+
+
+def test_every_sweep_names_a_real_config_key_and_valid_values():
+    from topobench.harness.cli import SWEEPS
+    from topobench.harness.config import resolve
+
+    for name, (key, values) in SWEEPS.items():
+        section, _, field = key.partition(".")
+        for v in values:
+            core, _ = resolve({key: str(v)})
+            assert core[section][field] == v, (name, key, v)

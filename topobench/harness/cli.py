@@ -217,6 +217,9 @@ SWEEPS: dict[str, tuple[str, list]] = {
     "particles": ("filter.n_particles", [50, 100, 200, 500, 1000, 2000]),
     "alpha": ("filter.alpha", [round(0.1 * i, 1) for i in range(11)]),
     "diversity": ("map.tau_diversity", [0.0, 0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25]),
+    # not a paper sweep: alg:reference_selection's lower distance bound (Table 1: 0.10). A classical multi-view
+    # backend (opencv-sfm) needs overlapping references, which a large d_min removes
+    "references": ("references.d_min", [0.0, 0.025, 0.05, 0.1, 0.15, 0.2]),
 }
 
 
@@ -792,7 +795,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "over seeds and frames (e.g. 95; the paper reports none)")
     lb.set_defaults(func=cmd_leaderboard)
 
-    ab = sub.add_parser("ablation", help="a paper sweep (particles, alpha, diversity, descriptor, ff3d) + figure",
+    ab = sub.add_parser("ablation", help="a paper sweep (particles, alpha, diversity, descriptor, ff3d; references: "
+                        "d_min, not in the paper) + figure",
                         description="Run one of the paper's sweeps through the scheduler and caches, write its table "
                         "and figure under --out, and say what was skipped or reduced.")
     ab.add_argument("sweep", choices=[*SWEEPS, "descriptor", "ff3d"])
