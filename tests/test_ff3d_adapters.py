@@ -217,6 +217,57 @@ def test_da3_small_end_to_end_on_random_weights(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
+@pytest.mark.parametrize("size", [(320, 240), (640, 480), (504, 378), (1241, 376), (300, 500)])
+def test_da3_preprocessing_equals_the_packages_input_processor(monkeypatch, size):
+    """Our resize + normalisation against depth-anything-3's own InputProcessor (upper_bound_resize, 504).
+    It needs torchvision only for ToTensor / Normalize (and imageio, tqdm only for its parallel helpers): without
+    them, stand-ins with torchvision's documented arithmetic, so that the package's resizing code — the part
+    that matters — runs as published."""
+    import types
+
+    import torch
+
+    from topobench.plugins.ff3d.da3 import DA3, MEAN, STD
+
+    if importlib.util.find_spec("torchvision") is None:
+        tv = types.ModuleType("torchvision")
+        tr = types.ModuleType("torchvision.transforms")
+
+        class ToTensor:   # PIL RGB uint8 → (3, H, W) float in [0, 1]
+            def __call__(self, img):
+                return torch.from_numpy(np.array(img)).permute(2, 0, 1).float().div(255.0)
+
+        class Normalize:
+            def __init__(self, mean, std):
+                self.mean, self.std = torch.tensor(mean).view(3, 1, 1), torch.tensor(std).view(3, 1, 1)
+
+            def __call__(self, x):
+                return (x - self.mean) / self.std
+
+        tr.ToTensor, tr.Normalize = ToTensor, Normalize
+        tv.transforms = tr
+        monkeypatch.setitem(sys.modules, "torchvision", tv)
+        monkeypatch.setitem(sys.modules, "torchvision.transforms", tr)
+    for name in ("imageio", "tqdm"):   # imported by its parallel helpers, unused when sequential
+        if importlib.util.find_spec(name) is None:
+            mod = types.ModuleType(name)
+            mod.tqdm = lambda iterable, **kw: iterable   # a progress bar that shows nothing
+            monkeypatch.setitem(sys.modules, name, mod)
+    from depth_anything_3.utils.io.input_processor import InputProcessor
+
+    assert tuple(InputProcessor.NORMALIZE.mean.flatten().tolist()) == pytest.approx(MEAN)
+    assert tuple(InputProcessor.NORMALIZE.std.flatten().tolist()) == pytest.approx(STD)
+    rng = np.random.default_rng(0)
+    w, h = size
+    images = [rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for _ in range(2)]
+    official, _, _ = InputProcessor()(images, process_res=504, process_res_method="upper_bound_resize",
+                                      sequential=True)
+    ours = DA3.preprocess(types.SimpleNamespace(process_res=504), images)[0]
+    assert tuple(ours.shape) == tuple(official.shape)
+    torch.testing.assert_close(ours, official.float(), atol=1e-5, rtol=0)
+
+
+@pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
 def test_every_da3_preset_can_import_what_its_network_is_built_from(monkeypatch):
     """The giant configurations build a Gaussian-splatting adapter whose module imports evo: every module a
     preset's configuration names must import with the da3 extra (building the giants takes ~30 s each here)."""
