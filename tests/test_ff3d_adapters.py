@@ -217,6 +217,23 @@ def test_da3_small_end_to_end_on_random_weights(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
+def test_pose_encoding_decode_equals_the_packages():
+    """decode_pose_encoding (quaternion order xyzw, FoV → focal) against depth-anything-3's own
+    pose_encoding_to_extri_intri — the decode VGGT and DA3's camera decoder share."""
+    import torch
+    from depth_anything_3.model.utils.transform import pose_encoding_to_extri_intri
+
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(1, 7, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    enc = np.concatenate([rng.normal(size=(1, 7, 3)), q, rng.uniform(0.5, 2.0, (1, 7, 2))], axis=-1)
+    Rt_pkg, K_pkg = pose_encoding_to_extri_intri(torch.from_numpy(enc), (378, 504))
+    Rt, K = C.decode_pose_encoding(enc[0], (378, 504))
+    np.testing.assert_allclose(Rt, Rt_pkg[0].numpy(), atol=1e-12)
+    np.testing.assert_allclose(K, K_pkg[0].double().numpy(), rtol=1e-6)
+
+
+@pytest.mark.skipif(not HAS_DA3, reason="depth-anything-3 is not installed")
 @pytest.mark.parametrize("size", [(320, 240), (640, 480), (504, 378), (1241, 376), (300, 500)])
 def test_da3_preprocessing_equals_the_packages_input_processor(monkeypatch, size):
     """Our resize + normalisation against depth-anything-3's own InputProcessor (upper_bound_resize, 504).
