@@ -127,6 +127,25 @@ def test_latency_columns_from_stored_timings(tmp_path):
     assert "served from the cache" in render(leaderboard(results_frame(iter_results(out)), latency=True))
 
 
+def test_ff3d_failed_share_from_each_methods_stored_count(tmp_path):
+    """ours stores metric_failed, vpr-ff3d fallback, allom neither: one column, "–" where there is no
+    metric observation."""
+    out = tmp_path / "r"
+    for method, key, count in (("ours", "metric_failed", 10), ("vpr-ff3d", "fallback", 4), ("allom", None, 0)):
+        p = _write(out, method, "d", "f", "synthetic-indoor", "q", 0, *_errors(1, n=41))
+        data = json.loads((p / "result.json").read_text())
+        if key:
+            data["metrics"][key] = count
+        (p / "result.json").write_text(json.dumps(data))
+    t = leaderboard(results_frame(iter_results(out)), latency=True).set_index("method")
+    n = json.loads(next(out.glob("ours*/result.json")).read_text())["metrics"]["n_frames"]
+    assert t.loc["ours", "ff3d_failed_pct"] == pytest.approx(100 * 10 / n)
+    assert t.loc["vpr-ff3d", "ff3d_failed_pct"] == pytest.approx(100 * 4 / n)
+    assert np.isnan(t.loc["allom", "ff3d_failed_pct"])
+    md = render(t.reset_index(), "markdown")
+    assert "FF3D failed [%]" in md and "–" in md
+
+
 # --------------------------------------------------------------------------------------- bootstrap
 def test_bootstrap_interval_brackets_the_value_and_collapses_without_spread(tmp_path):
     out = tmp_path / "r"

@@ -790,7 +790,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "descriptor × FF3D matrix: descriptor,ff3d)")
     lb.add_argument("--metric", default="auc_avg", help="the matrix's cell value (default auc_avg: the mean over "
                     "datasets of per-dataset AUCs; other metrics need one dataset)")
-    lb.add_argument("--latency", action="store_true", help="add online latency per frame (total and FF3D) columns")
+    lb.add_argument("--latency", action="store_true", help="add online latency per frame (total and FF3D) and "
+                    "the share of frames whose metric observation failed (FF3D or alignment) columns")
     lb.add_argument("--ci", type=float, metavar="LEVEL", help="bootstrap confidence intervals at LEVEL percent "
                     "over seeds and frames (e.g. 95; the paper reports none)")
     lb.set_defaults(func=cmd_leaderboard)

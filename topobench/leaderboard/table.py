@@ -18,7 +18,10 @@ __all__ = ["results_frame", "leaderboard", "render", "matrix", "render_matrix", 
 COLUMNS = {"ep_mean": "e_p mean [m]", "ep_median": "e_p med. [m]", "ep_p90": "e_p P90 [m]",
            "eth_mean": "e_θ mean [°]", "eth_median": "e_θ med. [°]", "eth_p90": "e_θ P90 [°]", "auc": "AUC",
            "map_size_mib": "map [MiB]"}
-LATENCY_COLUMNS = {"latency_ms": "ms/frame", "ff3d_ms": "FF3D ms/frame"}
+LATENCY_COLUMNS = {"latency_ms": "ms/frame", "ff3d_ms": "FF3D ms/frame", "ff3d_failed_pct": "FF3D failed [%]"}
+#: per-run counts of frames whose metric observation failed (FF3D failure or a degenerate alignment), as each
+#: method stores them: ours "metric_failed", vpr-ff3d "fallback" (its estimate then falls back to the top-1 pose)
+_FAILED_COUNTS = ("metric_failed", "fallback")
 LOWER_IS_BETTER = {"ep_mean", "ep_median", "ep_p90", "eth_mean", "eth_median", "eth_p90", "map_size_mib",
                    *LATENCY_COLUMNS}
 _NOT_ONLINE = {"map_descriptors_s", "map_build_s", "total_s"}
@@ -35,6 +38,15 @@ def _latencies(row: dict) -> tuple[float, float, int]:
     return (1e3 * total / n, 1e3 * ff3d / n, hits) if n else (float("nan"), float("nan"), hits)
 
 
+def _failed_pct(row: dict) -> float:
+    """Share of frames [%] whose metric observation failed; NaN for a method without one (ALLOM)."""
+    n = row.get("n_frames") or 0
+    for key in _FAILED_COUNTS:
+        if row.get(key) is not None and pd.notna(row[key]) and n:
+            return 100.0 * float(row[key]) / n
+    return float("nan")
+
+
 def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
     rows = []
     for r in results:
@@ -42,6 +54,7 @@ def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
             continue
         row = r.flat()
         row["latency_ms"], row["ff3d_ms"], row["ff3d_cache_hits"] = _latencies(row)
+        row["ff3d_failed_pct"] = _failed_pct(row)
         n = row.get("timing.n_query_frames") or 0
         row["filter_ms"] = 1e3 * float(row.get("timing.filter_s") or 0.0) / n if n else float("nan")
         row["path"] = str(r.path) if r.path is not None else None
