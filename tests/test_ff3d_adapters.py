@@ -208,6 +208,16 @@ def test_da3_small_end_to_end_on_random_weights(tmp_path, monkeypatch):
     assert ok.returncode == 0 and "strict load ok" in ok.stdout, ok.stdout + ok.stderr
     wrong = run_bench("weights", "verify", "--preset", "da3-base", env=env)   # a small file under the base preset
     assert wrong.returncode == 1 and "FAILS" in wrong.stdout
+    # presets of one repository share the file: da3-large-rays finds da3-large's copy, fetch skips it
+    from topobench.plugins.ff3d.da3 import weight_spec
+    from topobench.plugins.weights import find_weights
+
+    (tmp_path / "w" / "da3-large").mkdir()
+    (tmp_path / "w" / "da3-large" / "model.safetensors").write_bytes(b"x")
+    monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path / "w"))
+    assert find_weights(weight_spec("da3-large-rays")) == tmp_path / "w" / "da3-large" / "model.safetensors"
+    skip = run_bench("weights", "fetch", "--preset", "da3-large-rays", env={**env, "TOPOBENCH_OFFLINE": "1"})
+    assert skip.returncode == 0 and "already present at" in skip.stdout
     # the *-rays presets' path: poses from the ray head (RANSAC rotation fit) instead of the camera decoder
     rays = DA3("da3-small", weights=str(tmp_path), device="cpu", process_res=196)
     rays.use_ray_pose = True

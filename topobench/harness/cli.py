@@ -687,6 +687,10 @@ def cmd_weights(args: argparse.Namespace) -> int:
         if not args.preset:
             raise UserError("bench weights fetch: name the presets to download with --preset (e.g. cosplace512)")
         for n in names:
+            found = find_weights(entries[n][1])
+            if found is not None:   # nothing to download (possibly a preset sharing the file)
+                print(f"{n}: already present at {found}")
+                continue
             print(f"{n}: {fetch_weights(entries[n][1], line=lambda t: print(t, file=sys.stderr))}")
         return 0
     rows, bad = [], 0

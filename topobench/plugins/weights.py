@@ -35,6 +35,8 @@ class WeightSpec:
     size: int | None = None
     #: a Hugging Face model repository (``owner/name``): its snapshots in the HF cache are searched too
     hf_repo: str | None = None
+    #: other presets whose folder holds the same file (``da3-large-rays`` reads ``da3-large``'s)
+    shared_with: tuple[str, ...] = ()
 
     def locations(self, configured: str | None = None) -> list[Path]:
         out = []
@@ -42,6 +44,7 @@ class WeightSpec:
             p = Path(configured).expanduser()
             out.append(p / self.filename if p.is_dir() else p)
         out.append(weights_dir() / self.preset / self.filename)
+        out.extend(weights_dir() / other / self.filename for other in self.shared_with)
         torch_home = Path(os.environ.get("TORCH_HOME", Path.home() / ".cache" / "torch"))
         out.append(torch_home / "hub" / "checkpoints" / self.filename)
         if self.hf_repo:

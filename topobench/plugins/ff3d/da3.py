@@ -68,9 +68,11 @@ def da3_input_size(width: int, height: int, process_res: int = 504) -> tuple[int
 
 def weight_spec(preset: str) -> WeightSpec:
     cfg, repo, licence, _ = DA3_PRESETS[preset]
-    # the network is built from the packaged config: only the tensors file is needed (a direct URL: fetchable)
+    # the network is built from the packaged config: only the tensors file is needed (a direct URL: fetchable);
+    # presets of one repository (da3-large / da3-large-rays) find each other's copy
+    shared = tuple(p for p, v in DA3_PRESETS.items() if v[1] == repo and p != preset)
     return WeightSpec(preset, "model.safetensors", f"https://huggingface.co/{repo}/resolve/main/model.safetensors",
-                      licence, hf_repo=repo)
+                      licence, hf_repo=repo, shared_with=shared)
 
 
 def _strip_hub_prefix(state: dict[str, Any]) -> dict[str, Any]:
