@@ -834,3 +834,21 @@ def test_hub_adapters_pass_the_plugin_conformance_check(preset, monkeypatch, tmp
     bad = hub.create(preset, weights=weights, device="cpu")
     with pytest.raises(AssertionError, match="error"):
         check_ff3d(bad, images, poses, np.repeat(K[None], len(images), 0))
+
+
+def test_bench_run_refuses_an_unavailable_ff3d_before_any_work(tmp_path):
+    """Like a descriptor without weights: an FF3D model without its package or with a bad key stops the run
+    with one message before the dataset is generated or anything is written; allom alone needs no FF3D."""
+    from tests.conftest import run_bench
+
+    out = tmp_path / "r"
+    missing = run_bench("run", "--method", "ours", "--ff3d", "zipmap", "--out", out, "--cache-dir", tmp_path / "c")
+    if importlib.util.find_spec("zipmap") is None:
+        assert missing.returncode == 2 and "install it with: git clone https://github.com/TooCoolLa/ZipMap" in \
+            missing.stderr
+    bad = run_bench("run", "--method", "ours", "--ff3d", "opencv-sfm", "--set", "ff3d.robust=sometimes",
+                    "--out", out, "--cache-dir", tmp_path / "c")
+    assert bad.returncode == 2 and "robust" in bad.stderr
+    assert not out.exists() and not (tmp_path / "c").exists()
+    shown = run_bench("run", "--method", "allom", "--ff3d", "zipmap", "--show-config")
+    assert shown.returncode == 0

@@ -96,9 +96,18 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
         res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], datasets[0], "", 0, sets), registry)
         print(format_config(res.core, res.plugin_conf))
         return 0, []
+    def check(kind: str, spec: RunSpec) -> None:
+        res = Resolved(spec, registry)
+        try:
+            res.entries[kind].create(**res.overrides[kind])
+        except ValueError as exc:   # a plugin's own check of a configured value
+            raise UserError(f"--{kind} {res.entries[kind].name}: {exc}") from None
+
     for d in dict.fromkeys(descs):  # a descriptor without its weights fails here, before any dataset work
-        res = Resolved(RunSpec(methods[0], d, ff3ds[0], datasets[0], "", 0, sets), registry)
-        res.entries["descriptor"].create(**res.overrides["descriptor"])
+        check("descriptor", RunSpec(methods[0], d, ff3ds[0], datasets[0], "", 0, sets))
+    if any(getattr(registry.get("method", m).load(), "uses_ff3d", True) for m in methods):
+        for f in dict.fromkeys(ff3ds):  # likewise an FF3D model without its package or weights, or a bad value
+            check("ff3d", RunSpec(methods[0], descs[0], f, datasets[0], "", 0, sets))
     progress = ProgressPrinter(quiet=args.quiet)
     datasets_cache: dict = {}
 
