@@ -23,8 +23,9 @@ generator is seeded (0) so two random builds are the same network.
 ZipMap has no ``from_pretrained`` flow: its model configuration is given in the official demo, and the demo
 loads the checkpoint's ``model`` (or ``ema``) state dict with ``strict=False``. Here a checkpoint that leaves
 any parameter of the configured network **missing** is refused (a missing head would run on random weights);
-keys the network does not have (heads it was trained with but does not build) are dropped, counted in the
-fingerprint and reported — or refused with ``--set ff3d.unexpected=error``.
+keys the network does not have (heads it was trained with but does not build) are dropped and reported (a
+warning; ``bench weights verify`` counts them) — or refused with ``--set ff3d.unexpected=error``. They do not
+enter the fingerprint: tensors the network does not hold cannot change its output.
 """
 
 from __future__ import annotations
