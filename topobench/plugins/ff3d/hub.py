@@ -421,7 +421,8 @@ class ZipMapAdapter(VGGTAdapter):
     → **w2c** (B, S, 3, 4); no reference view in the main checkpoint (re-anchored on the query, as the demo's
     ``align_first_view``). Its test-time-training layers are ``torch.compile``d: ``compile`` "auto" compiles on
     CUDA only (the first calls are slow; ``bench perf ff3d`` discards a warm-up call) and runs them eagerly on
-    CPU; "on" / "off" force it."""
+    CPU; "on" / "off" force it. ``--set ff3d.config=FILE.json`` replaces the demo configuration (for the real
+    build too, e.g. a later checkpoint's)."""
 
     network = "ZipMap"
     imports = {"ZipMap": "zipmap.models.ZipMap:ZipMap", "decode": "zipmap.utils.pose_enc:pose_encoding_to_extri_intri"}
