@@ -32,7 +32,7 @@ else
 fi
 # the GitHub-installed families (VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R, ZipMap) whose package is here:
 # "ready" (weights found) → real weights; else random init where the architecture is known without its
-# config.json (π³, π³-X, ZipMap) — the others are skipped with the reason
+# config.json (VGGT, π³, π³-X, ZipMap) — the others are skipped with the reason
 python - <<'PY' > "$OUT/hub-plan.txt"
 import importlib.util
 from topobench.harness.registry import get_registry

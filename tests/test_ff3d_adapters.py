@@ -736,7 +736,9 @@ def test_random_init_builds_the_documented_architecture_without_weights(monkeypa
             return {"camera_poses": torch.from_numpy(_truth())[None]}
 
     _stand_in(monkeypatch, {"pi3.models.pi3x": {"Pi3X": Net}, "vggt.models.vggt": {"VGGT": Net},
-                            "vggt.utils.pose_enc": {"pose_encoding_to_extri_intri": None}})
+                            "vggt.utils.pose_enc": {"pose_encoding_to_extri_intri": None},
+                            "mapanything.models": {"MapAnything": Net},
+                            "mapanything.utils.image": {"preprocess_inputs": None}})
     monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path / "none"))
     monkeypatch.setenv("HF_HOME", str(tmp_path / "hf-home"))
     a = hub.create("pi3x", random_init=True, device="cpu")   # no weights anywhere: not an error
@@ -745,9 +747,11 @@ def test_random_init_builds_the_documented_architecture_without_weights(monkeypa
     b = hub.create("pi3x", random_init=True, device="cpu")
     torch.testing.assert_close(a.model().w.weight, b.model().w.weight)   # seeded: the same network twice
     assert a.fingerprint["weights_sha256"] == "random-init" and a.random_init
-    # VGGT's released configuration is not known without its config.json: say so
-    with pytest.raises(UserError, match=r"ff3d\.config=config\.json.*huggingface\.co/facebook/VGGT-1B"):
-        hub.create("vggt", random_init=True)
+    hub.create("vggt", random_init=True, device="cpu").model()   # VGGT-1B is VGGT()'s defaults
+    assert built[-1] == {}
+    # MapAnything's released configuration is not known without its config.json: say so
+    with pytest.raises(UserError, match=r"ff3d\.config=config\.json.*huggingface\.co/facebook/map-anything"):
+        hub.create("mapanything", random_init=True)
     cfg = tmp_path / "config.json"
     cfg.write_text(json.dumps({"img_size": 518, "embed_dim": 1024}))
     hub.create("vggt", random_init=True, config=str(cfg), device="cpu").model()
@@ -852,3 +856,37 @@ def test_bench_run_refuses_an_unavailable_ff3d_before_any_work(tmp_path):
     assert not out.exists() and not (tmp_path / "c").exists()
     shown = run_bench("run", "--method", "allom", "--ff3d", "zipmap", "--show-config")
     assert shown.returncode == 0
+
+
+def test_vggt_loads_the_demos_model_pt_strictly_into_vggt(monkeypatch, tmp_path):
+    """The official demos load huggingface.co/facebook/VGGT-1B's model.pt into VGGT(); --set
+    ff3d.weights=model.pt does the same, strictly."""
+    import torch
+
+    from topobench.plugins.ff3d import hub
+
+    class VGGT(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.camera_head = torch.nn.Linear(3, 9)
+
+        @classmethod
+        def from_pretrained(cls, path):
+            raise AssertionError("a model.pt is not a from_pretrained folder")
+
+        def forward(self, x):
+            return {"pose_enc": torch.zeros(1, x.shape[1], 9)}
+
+    c2w = _truth()
+    _stand_in(monkeypatch, {"vggt.models.vggt": {"VGGT": VGGT}, "vggt.utils.pose_enc": {
+        "pose_encoding_to_extri_intri": lambda enc, hw: (torch.from_numpy(C.se3_inverse(c2w)[None, :, :3, :]), None)}})
+    torch.manual_seed(3)
+    sd = VGGT().state_dict()
+    torch.save(sd, tmp_path / "model.pt")
+    model = hub.create("vggt", weights=str(tmp_path / "model.pt"), device="cpu")
+    _check(model.infer([np.zeros((240, 320, 3), np.uint8)] * 5), c2w)
+    torch.testing.assert_close(model.model().camera_head.weight, sd["camera_head.weight"])
+    assert len(model.fingerprint["weights_sha256"]) == 64
+    torch.save({k: v for k, v in sd.items() if k != "camera_head.bias"}, tmp_path / "short.pt")
+    with pytest.raises(UserError, match="missing camera_head.bias"):
+        hub.create("vggt", weights=str(tmp_path / "short.pt"), device="cpu").model()

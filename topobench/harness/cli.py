@@ -918,7 +918,7 @@ def build_parser() -> argparse.ArgumentParser:
     pff = pfsub.add_parser("ff3d", help="backend latency of one FF3D call (query + references; paper Table 3)",
                            description="Time one FF3D call on a query and its references (rendered synthetic views, "
                            "decoded beforehand so image loading is excluded; CUDA synchronised), with device and "
-                           "dtype. --set ff3d.random_init=true times a DA3, π³, π³-X or ZipMap model without its "
+                           "dtype. --set ff3d.random_init=true times a DA3, VGGT, π³, π³-X or ZipMap model without its "
                            "weights (the others also need --set ff3d.config=config.json; latency does not depend on "
                            "weight values).")
     pff.add_argument("--ff3d", default=DEFAULT_FF3D, help=f"comma list of FF3D plugins (default {DEFAULT_FF3D})")

@@ -87,10 +87,12 @@ ZIPMAP_CONFIG: dict[str, Any] = {
 }
 
 #: random-init constructor arguments where the released architecture is known without its config.json:
-#: π³ and π³-X are built as ``Pi3()`` / ``Pi3X(use_multimodal=False)`` before their released checkpoints are
-#: loaded (official benchmark_capacity.py); ZipMap from its demo configuration. The others need
-#: ``--set ff3d.config=config.json`` (the one of their Hugging Face folder).
+#: VGGT-1B is ``VGGT()`` (the official demos load the published ``model.pt`` into it), π³ and π³-X are built as
+#: ``Pi3()`` / ``Pi3X(use_multimodal=False)`` before their released checkpoints are loaded (official
+#: benchmark_capacity.py); ZipMap from its demo configuration. The others need ``--set ff3d.config=config.json``
+#: (the one of their Hugging Face folder).
 RANDOM_CONFIG: dict[str, dict[str, Any]] = {
+    "vggt": {},   # VGGT(img_size=518, patch_size=14, embed_dim=1024): the demos load model.pt into VGGT()
     "pi3": {}, "pi3x": {"use_multimodal": False},
     "zipmap": ZIPMAP_CONFIG,
     "zipmap-ref": {**ZIPMAP_CONFIG, "other_config": {**ZIPMAP_CONFIG["other_config"], "affine_invariant": False}},
@@ -257,7 +259,9 @@ class HubFF3D(TorchDevice, FF3DModel):
 class VGGTAdapter(HubFF3D):
     """VGGT (facebook/VGGT-1B): input (1, S, 3, H, W) in [0, 1] (the aggregator normalises), width 518, height a
     multiple of 14 centre-cropped to ≤ 518; ``pose_enc`` decoded by the package's
-    ``pose_encoding_to_extri_intri`` → **w2c** (B, S, 3, 4); the first image is VGGT's world frame."""
+    ``pose_encoding_to_extri_intri`` → **w2c** (B, S, 3, 4); the first image is VGGT's world frame. Weights: the
+    Hugging Face folder (``from_pretrained``) or, with ``--set ff3d.weights=.../model.pt``, the demos' state dict
+    loaded strictly into ``VGGT()``."""
 
     native = "w2c"
     input_size = (518, 392)
@@ -265,6 +269,13 @@ class VGGTAdapter(HubFF3D):
     imports = {"VGGT": "vggt.models.vggt:VGGT", "decode": "vggt.utils.pose_enc:pose_encoding_to_extri_intri"}
 
     def load(self, mods, folder):
+        if self.weights and Path(self.weights).expanduser().is_file() and Path(self.weights).suffix == ".pt":
+            # the official demos' file: the state dict of VGGT() (huggingface.co/facebook/VGGT-1B model.pt)
+            from topobench.plugins.weights import load_strict
+
+            model = mods["VGGT"]()
+            self._sha = load_strict(model, Path(self.weights).expanduser(), None)
+            return model.eval().to(self.device)
         return mods["VGGT"].from_pretrained(str(folder)).eval().to(self.device)
 
     def vggt_input(self, images: list[np.ndarray]):
