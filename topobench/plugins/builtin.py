@@ -66,6 +66,7 @@ def _hub_ff3d(registry: Registry) -> None:
     """VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R, ZipMap (topobench.plugins.ff3d.hub; packages install from GitHub)."""
     import importlib.util
 
+    from topobench.plugins.ff3d import hub
     from topobench.plugins.ff3d.hub import HUB_PRESETS, PACKAGE_OF, hub_weight_spec
     from topobench.plugins.weights import weights_status
 
@@ -80,8 +81,9 @@ def _hub_ff3d(registry: Registry) -> None:
         return status
 
     for preset, (cls, repo, licence, _) in HUB_PRESETS.items():
-        extra = {"ema": False, "compile": "auto", "unexpected": "warn"} if cls == "ZipMapAdapter" else {}
-        registry.add_ff3d(preset, "topobench.plugins.ff3d.hub:create", conf={"preset": preset, **extra},
+        # the adapter class's own keys (ZipMap adds ema / compile / unexpected) are the preset's valid --set keys
+        conf = {**getattr(hub, cls).default_conf, "preset": preset}
+        registry.add_ff3d(preset, "topobench.plugins.ff3d.hub:create", conf=conf,
                           status=status_of(preset), description=f"{preset} ({repo}; weights {licence})")
 
 
