@@ -263,3 +263,22 @@ def test_a_configured_folder_without_the_file_says_so(tmp_path):
         OfficialDescriptor("mixvpr128", weights=str(tmp_path))
     with pytest.raises(UserError, match="does not exist"):
         OfficialDescriptor("mixvpr128", weights=str(tmp_path / "nope.ckpt"))
+
+
+def test_a_checkpoint_is_hashed_once_until_it_changes(tmp_path, monkeypatch):
+    """The fingerprint (before any work) and the strict load after it both need the sha256: one read."""
+    import hashlib
+    import os
+
+    from topobench.plugins import weights
+
+    f = tmp_path / "w.pt"
+    f.write_bytes(b"a" * 1000)
+    reads = []
+    real_open = open
+    monkeypatch.setattr(weights, "open", lambda *a, **k: reads.append(a[0]) or real_open(*a, **k), raising=False)
+    first = weights.sha256_of(f)
+    assert weights.sha256_of(f) == first == hashlib.sha256(b"a" * 1000).hexdigest() and len(reads) == 1
+    f.write_bytes(b"b" * 1000)                       # same size, new content
+    os.utime(f, ns=(1, 1))                           # even a reset mtime: the change time still differs
+    assert weights.sha256_of(f) == hashlib.sha256(b"b" * 1000).hexdigest() and len(reads) == 2

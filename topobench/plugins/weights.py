@@ -84,12 +84,22 @@ def require_weights(spec: WeightSpec, configured: str | None = None, key: str = 
     return path
 
 
+_SHA_MEMO: dict[tuple[str, int, int, int], str] = {}
+
+
 def sha256_of(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    """The file's sha256, read once per process while its size and modification time stay the same: a
+    plugin's fingerprint (asked before any work, for the cache keys) and the strict load after it would
+    otherwise each read a multi-GB checkpoint."""
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    if key not in _SHA_MEMO:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+        _SHA_MEMO[key] = h.hexdigest()
+    return _SHA_MEMO[key]
 
 
 def weights_status(spec: WeightSpec, extra: Callable[[dict[str, Any]], list[tuple[WeightSpec, str]]] | None = None):
