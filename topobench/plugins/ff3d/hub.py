@@ -269,12 +269,13 @@ class VGGTAdapter(HubFF3D):
     imports = {"VGGT": "vggt.models.vggt:VGGT", "decode": "vggt.utils.pose_enc:pose_encoding_to_extri_intri"}
 
     def load(self, mods, folder):
-        if self.weights and Path(self.weights).expanduser().is_file() and Path(self.weights).suffix == ".pt":
+        path = require_weights(self.spec, self.weights, section="ff3d")
+        if path.suffix == ".pt":
             # the official demos' file: the state dict of VGGT() (huggingface.co/facebook/VGGT-1B model.pt)
             from topobench.plugins.weights import load_strict
 
             model = mods["VGGT"]()
-            self._sha = load_strict(model, Path(self.weights).expanduser(), None)
+            self._sha = load_strict(model, path, None)
             return model.eval().to(self.device)
         return mods["VGGT"].from_pretrained(str(folder)).eval().to(self.device)
 
