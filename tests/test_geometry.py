@@ -134,3 +134,24 @@ def test_degenerate_alignment(src):
         sim2.umeyama(src, src)
     with pytest.raises(DegenerateAlignment):
         sim2.lmeds(src, src)
+
+
+@pytest.mark.parametrize("sigma", [0.01, 0.5, 3.0])
+def test_lmeds_robust_scale_of_2d_residuals(sigma):
+    """‖r‖²/σ² ~ χ²₂ (median 2 ln 2) for isotropic 2-D Gaussian residuals: σ̂ within 3 % of σ on 10⁴ of them.
+    (The 1-D constant 1.4826 would give ≈ 1.75 σ.)"""
+    rng = np.random.default_rng(7)
+    r = rng.normal(size=(10_000, 2)) * sigma
+    est = sim2.robust_scale(float(np.median(np.sum(r * r, axis=1))), len(r))
+    assert est == pytest.approx(sigma, rel=0.03)
+
+
+def test_lmeds_inlier_gate_is_2p5_sigma():
+    """With the true transform among the candidates, the 2.5 σ̂ gate keeps P(χ²₂ ≤ 6.25) = 1 − e^{−3.125} ≈ 95.6 %
+    of Gaussian-noise correspondences (with the 1-D constant it would keep ≈ 99.99 %)."""
+    rng = np.random.default_rng(3)
+    src = rng.normal(size=(3000, 2)) * 10
+    t = Sim2(1.3, 0.4, np.array([2.0, -1.0]))
+    dst = t.apply(src) + rng.normal(size=src.shape) * 0.05
+    _, inliers = sim2.lmeds(src, dst, max_subsets=400, rng=np.random.default_rng(0))
+    assert inliers.mean() == pytest.approx(1 - np.exp(-3.125), abs=0.015)

@@ -140,8 +140,35 @@ def test_fusion_extremes():
     np.testing.assert_allclose(pf.fuse_logliks(la, lm, 0.0), z(la))
     np.testing.assert_allclose(pf.fuse_logliks(la, lm, 1.0), z(lm))
     np.testing.assert_allclose(pf.fuse_logliks(la, lm, 0.7), 0.3 * z(la) + 0.7 * z(lm))
-    np.testing.assert_allclose(pf.fuse_logliks(la, None, 0.7), z(la))   # failed metric observation
     np.testing.assert_allclose(pf.fuse_logliks(np.ones(5), None, 0.5), 0)  # constant term contributes 0
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3, 0.7, 1.0])
+def test_failed_metric_observation_is_the_constant_term(alpha):
+    """eq:norm_liks + eq:fused_log_lik: a failed metric observation carries no evidence, i.e. λ_met is the same
+    constant for every particle; z-normalised that is 0, so l_met=None must give exactly what a constant l_met
+    gives: λ = (1 − α) λ̃_app, not λ̃_app at full weight."""
+    rng = np.random.default_rng(1)
+    la = rng.normal(size=64) * 3 + 1
+    z = (la - la.mean()) / la.std()
+    for const in (0.0, -7.5, 123.0):
+        np.testing.assert_allclose(pf.fuse_logliks(la, None, alpha), pf.fuse_logliks(la, np.full(64, const), alpha))
+    np.testing.assert_allclose(pf.fuse_logliks(la, None, alpha), (1 - alpha) * z)
+
+
+def test_fused_loglik_does_not_depend_on_sigma_g():
+    """Under eq:norm_liks σ_g (Table 1) cancels: eq:met_lik is −d²/(2σ_g²), an affine map of d², and the
+    z-normalisation removes any positive scale. The fused λ — and hence the weights — are identical."""
+    rng = np.random.default_rng(2)
+    x = np.column_stack([rng.normal(size=200) * 2, rng.normal(size=200) * 2, rng.uniform(-np.pi, np.pi, 200)])
+    x_g = np.array([0.3, -0.2, 0.4])
+    la = rng.normal(size=200)
+    ref = pf.fuse_logliks(la, pf.metric_loglik(x, x_g, 1.0), 0.7)
+    for sg in (0.05, 0.3, 2.0, 40.0):
+        lam = pf.fuse_logliks(la, pf.metric_loglik(x, x_g, sg), 0.7)
+        np.testing.assert_allclose(lam, ref, rtol=1e-9, atol=1e-9)
+        w0 = np.full(200, 1 / 200)
+        np.testing.assert_allclose(pf.update_weights(w0, lam), pf.update_weights(w0, ref), rtol=1e-9, atol=1e-15)
 
 
 def test_weight_update_log_space_and_resampling_trigger():

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from topobench.geometry.se2 import wrap
 
-__all__ = ["Sim2", "DegenerateAlignment", "umeyama", "lmeds"]
+__all__ = ["Sim2", "DegenerateAlignment", "umeyama", "lmeds", "robust_scale"]
 
 
 class DegenerateAlignment(ValueError):
@@ -82,6 +82,18 @@ def umeyama(src: ArrayLike, dst: ArrayLike) -> Sim2:
     return Sim2(scale, float(np.arctan2(rot[1, 0], rot[0, 0])), t)
 
 
+_CHI2_2_MEDIAN = 2.0 * np.log(2.0)
+
+
+def robust_scale(median_sq: float, n: int) -> float:
+    """LMedS scale of 2-D residuals: ``σ̂ = (1 + 5/(n − 2)) · √(median ‖r‖² / (2 ln 2))``.
+
+    ``‖r‖²/σ² ~ χ²₂`` for isotropic Gaussian 2-D residuals, whose median is ``2 ln 2``; ``1 + 5/(n − 2)`` is
+    Rousseeuw & Leroy's small-sample correction (p = 2 parameters of a minimal subset).
+    """
+    return float((1.0 + 5.0 / max(n - 2, 1)) * np.sqrt(median_sq / _CHI2_2_MEDIAN))
+
+
 def lmeds(
     src: ArrayLike,
     dst: ArrayLike,
@@ -95,7 +107,9 @@ def lmeds(
     All pairs are tried when there are at most ``max_subsets`` of them (always for n ≤ 10); otherwise
     ``max_subsets`` pairs are drawn with ``rng`` (seeded by the caller; a fixed seed if absent). The score of
     a candidate is the median squared residual; inliers are residuals ≤ ``inlier_sigmas · σ̂`` with the
-    robust scale ``σ̂ = 1.4826 (1 + 5 / (n − 2)) √median`` (Rousseeuw). Returns ``(transform, inlier_mask)``.
+    robust scale ``σ̂ = (1 + 5 / (n − 2)) √(median ‖r‖² / (2 ln 2))``: the residuals are 2-D, so for isotropic
+    Gaussian noise ``‖r‖²/σ²`` is χ²₂ with median ``2 ln 2`` (Rousseeuw's 1.4826 is the 1-D constant and would
+    overstate σ by ≈ 1.75×; DESIGN §6). Returns ``(transform, inlier_mask)``.
     """
     s, d = _check(src, dst)
     n = s.shape[0]
@@ -121,7 +135,7 @@ def lmeds(
     res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2
     med = np.median(res2, axis=1)
     best = int(np.argmin(med))
-    sigma = 1.4826 * (1.0 + 5.0 / max(n - 2, 1)) * np.sqrt(med[best])
+    sigma = robust_scale(med[best], n)
     thresh = max((inlier_sigmas * sigma) ** 2, 1e-18)
     inliers = res2[best] <= thresh
     if inliers.sum() >= 2:

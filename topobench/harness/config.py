@@ -14,7 +14,7 @@ from typing import Any
 
 from topobench.harness.errors import UserError
 
-__all__ = ["DEFAULTS", "CHOICES", "PLUGIN_SECTIONS", "parse_sets", "resolve", "config_hash", "flatten",
+__all__ = ["DEFAULTS", "CHOICES", "NOTES", "PLUGIN_SECTIONS", "parse_sets", "resolve", "config_hash", "flatten",
            "format_config", "parse_value"]
 
 #: Table 1 of the paper plus the documented decisions of DESIGN §6. Never cut these to save time.
@@ -70,6 +70,15 @@ CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 PLUGIN_SECTIONS = ("descriptor", "ff3d", "dataset", "method")
+
+#: Printed beside a key by ``--show-config``: what a reader of Table 1 needs to know about it.
+NOTES: dict[str, str] = {
+    "filter.sigma_g": "Table 1's value; it cancels exactly under eq:norm_liks's z-normalisation "
+                      "(eq:met_lik is affine in d²), so it changes no result",
+    "references.d_min": "a cosine distance in the descriptor's own scale",
+    "references.d_max": "a cosine distance in the descriptor's own scale",
+    "map.tau_diversity": "a cosine distance in the descriptor's own scale",
+}
 
 
 def flatten(conf: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -161,7 +170,7 @@ def config_hash(obj: Any, n: int = 12) -> str:
 
 
 def format_config(core: Mapping[str, Any], plugin: Mapping[str, Mapping[str, Any]] | None = None) -> str:
-    lines = [f"{k} = {v!r}" for k, v in flatten(core).items()]
+    lines = [f"{k} = {v!r}" + (f"    # {NOTES[k]}" if k in NOTES else "") for k, v in flatten(core).items()]
     for section, conf in (plugin or {}).items():
         lines += [f"{section}.{k} = {v!r}" for k, v in conf.items()]
     return "\n".join(lines)

@@ -89,11 +89,17 @@ def _znorm(lam: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def fuse_logliks(l_app: NDArray[np.float64], l_met: NDArray[np.float64] | None, alpha: float) -> NDArray[np.float64]:
     """``λ_fuse = (1 − α) λ̃_app + α λ̃_met`` with per-term z-normalisation over the particles
-    (``eq:norm_liks``, ``eq:fused_log_lik``). Without a metric observation: the appearance term only."""
-    a = _znorm(l_app)
+    (``eq:norm_liks``, ``eq:fused_log_lik``).
+
+    Without a metric observation (FF3D failure, fewer than two references, degenerate alignment) λ_met is the
+    uninformative constant term, which z-normalises to 0, so ``λ = (1 − α) λ̃_app`` (DESIGN §6) — never
+    ``λ̃_app`` at full weight. Under the z-normalisation σ_g of ``eq:met_lik`` cancels exactly (λ_met is
+    an affine function of ``−d²`` with slope ``1/(2σ_g²)``).
+    """
+    a = (1.0 - alpha) * _znorm(l_app)
     if l_met is None:
         return a
-    return (1.0 - alpha) * a + alpha * _znorm(l_met)
+    return a + alpha * _znorm(l_met)
 
 
 def update_weights(w: NDArray[np.float64], lam: NDArray[np.float64]) -> NDArray[np.float64]:
