@@ -250,3 +250,56 @@ def test_fast_pose_loglik_equals_the_lie_group_form():
     xi = se2.log(se2.between(mu[None], x[:, None]))
     ref = places.log_norm[None] - 0.5 * np.einsum("nmi,mij,nmj->nm", xi, np.linalg.inv(cov), xi)
     np.testing.assert_allclose(pose_loglik(x, places), ref, rtol=1e-9, atol=1e-9)
+
+
+def test_dominant_mode_scope_place_vs_global():
+    """Place 0 holds the most weight (0.55) but split in two groups (0.30 + 0.25); place 1 holds one compact
+    group of 0.45. scope=place: the heavier group of place 0; scope=global: place 1's group."""
+    rng = np.random.default_rng(1)
+    g1 = np.array([0.0, 0, 0]) + rng.normal(0, 0.03, (30, 3))
+    g2 = np.array([5.0, 0, 0]) + rng.normal(0, 0.03, (25, 3))
+    g3 = np.array([0.0, 9, 0]) + rng.normal(0, 0.03, (45, 3))
+    x = np.concatenate([g1, g2, g3])
+    w = np.full(100, 0.01)
+    c = np.array([0] * 55 + [1] * 45)
+    pose, place, mask = pf.dominant_mode(x, w, c, cell=0.25, scope="place")
+    assert place == 0 and mask[:30].all() and not mask[30:].any()
+    pose, place, mask = pf.dominant_mode(x, w, c, cell=0.25, scope="global")
+    assert place == 0 and mask[55:].all() and not mask[:55].any()
+    assert np.hypot(*(pose[:2] - [0, 9])) < 0.05
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_calibrate_diversity_keeps_the_asked_fraction(seed):
+    """The returned τ is the largest at which alg:representative_selection keeps ≥ fraction·N samples: at τ
+    itself the count reaches the target, just above τ it no longer does (unless the min_count floor rules)."""
+    from topobench.localization.topomap import calibrate_diversity, select_representatives
+
+    rng = np.random.default_rng(seed)
+    sizes = rng.integers(3, 80, size=6)
+    labels = np.repeat(np.arange(6), sizes)
+    desc = (rng.normal(size=(len(labels), 24)) + rng.normal(size=(6, 24))[labels] * 2).astype(np.float32)
+
+    def kept(tau):
+        return sum(len(select_representatives(desc[labels == j], tau, 2)) for j in range(6))
+
+    for frac in (0.05, 0.12, 0.3, 0.7):
+        tau = calibrate_diversity(desc, labels, frac, 2)
+        assert kept(tau) >= frac * len(labels)
+        if kept(tau * (1 + 1e-9) + 1e-12) > 2 * 6:
+            assert kept(tau * (1 + 1e-9) + 1e-12) < frac * len(labels)
+
+
+def test_calibrate_diversity_hand_worked():
+    """One place, descriptors e1, e2, (e1+e2)/√2: the mean direction picks the diagonal first (δ = ∞), then
+    e1 or e2 at cosine distance 1 − 1/√2 ≈ 0.293, then the other at the same distance. Keeping 1/3 of the map
+    (the floor min_count=1 allows it) needs τ above 0.293; keeping all three τ = 0.293."""
+    from topobench.localization.topomap import calibrate_diversity, select_representatives
+
+    d = np.array([[1, 0], [0, 1], [2**-0.5, 2**-0.5]], np.float32)
+    lab = np.zeros(3, np.int64)
+    assert calibrate_diversity(d, lab, 1.0, 1) == pytest.approx(1 - 2**-0.5, abs=1e-6)
+    assert calibrate_diversity(d, lab, 2 / 3, 1) == pytest.approx(1 - 2**-0.5, abs=1e-6)  # ties: both come
+    tau = calibrate_diversity(d, lab, 1 / 3, 1)
+    assert tau > 1 - 2**-0.5 and tau == pytest.approx(1 - 2**-0.5, abs=1e-6)
+    assert select_representatives(d, tau, 1) == [2]

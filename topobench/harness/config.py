@@ -37,6 +37,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "init_noise_factor": 4.0,      # initial Gaussian spread = factor × per-frame motion noise
         "pose_regularizer": 1e-6,      # added to each place's pose covariance
         "mode_cell": 0.5,              # dominant-mode grid cell, in units of the dataset position tolerance
+        "mode": "place",               # output pose: place (heaviest place, then its densest group) | global
     },
     "references": {
         "k": 9,                        # K
@@ -66,6 +67,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 CHOICES: dict[str, tuple[str, ...]] = {
     "appearance.density": ("distance1d", "isotropic"),
     "alignment.rotation": ("positions", "headings", "joint"),
+    "filter.mode": ("place", "global"),
     "allom.weighting": ("exp", "fidelity"),
 }
 

@@ -144,17 +144,18 @@ _OFF = np.array([(dx, dy, dt) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dt i
 
 
 def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.int64], *,
-                  cell: float, cell_yaw: float = np.radians(30.0)
+                  cell: float, cell_yaw: float = np.radians(30.0), scope: str = "place"
                   ) -> tuple[NDArray[np.float64], int, NDArray[np.bool_]]:
     """Pose from the dominant mode (``sec:description:particle_resampling``, DESIGN §6).
 
-    The place with the largest total weight; among its particles, the heaviest connected group of occupied
-    cells of a coarse (x, y, θ) grid (26-neighbourhood, θ wraps; O(N log N), no pairwise pass); the weighted
-    SE(2) mean of that group. Returns ``(pose, place, member mask)``.
+    ``scope="place"`` (DESIGN's reading): the place with the largest total weight; among its particles, the
+    heaviest connected group of occupied cells of a coarse (x, y, θ) grid (26-neighbourhood, θ wraps;
+    O(N log N), no pairwise pass); the weighted SE(2) mean of that group. ``scope="global"``: the heaviest
+    connected group over all particles, whatever their place. Returns ``(pose, heaviest place, member mask)``.
     """
 
     place = int(np.argmax(np.bincount(c, weights=w)))
-    idx = np.flatnonzero(c == place)
+    idx = np.flatnonzero(c == place) if scope == "place" else np.arange(len(x))
     xs = x[idx]
     nth = max(1, int(round(2 * np.pi / cell_yaw)))
     cx = np.floor(xs[:, 0] / cell).astype(np.int64)

@@ -4,6 +4,7 @@ farthest-point representatives, and the serialisable topometric map."""
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from numpy.typing import NDArray
 from topobench.geometry import se2
 
 __all__ = ["pose_features", "standardize", "cluster_places", "reassign_noise", "place_models",
-           "select_representatives", "PlaceModels", "appearance_loglik", "pose_loglik"]
+           "select_representatives", "calibrate_diversity", "PlaceModels", "appearance_loglik", "pose_loglik"]
 
 
 def pose_features(poses: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -58,6 +59,30 @@ def cluster_places(poses: NDArray[np.float64], min_cluster_size: int = 50, min_s
     return reassign_noise(f, labels)
 
 
+def _fps_steps(desc: NDArray[np.float32]) -> Iterator[tuple[int, float]]:
+    """Farthest-point order in cosine distance: yields ``(index, δ)`` where δ is the new sample's distance to
+    the samples yielded before it (``+inf`` for the first, the sample most similar to the normalised mean).
+    The δ are non-increasing (the farthest distance to a growing set cannot grow)."""
+    d = np.asarray(desc, np.float64)
+    d = d / (np.linalg.norm(d, axis=1, keepdims=True) + 1e-12)
+    n = len(d)
+    if n == 0:
+        return
+    mean = d.mean(axis=0)
+    mean /= np.linalg.norm(mean) + 1e-12
+    first = int(np.argmax(d @ mean))
+    yield first, float("inf")
+    selected = [first]
+    delta = 1.0 - d @ d[first]               # min cosine distance to the selected set
+    delta[first] = -np.inf
+    while len(selected) < n:
+        i = int(np.argmax(delta))
+        yield i, float(delta[i])
+        selected.append(i)
+        delta = np.minimum(delta, 1.0 - d @ d[i])
+        delta[selected] = -np.inf
+
+
 def select_representatives(desc: NDArray[np.float32], tau: float = 0.075, min_count: int = 2) -> list[int]:
     """Farthest-point sampling in cosine distance (``alg:representative_selection``).
 
@@ -65,25 +90,50 @@ def select_representatives(desc: NDArray[np.float32], tau: float = 0.075, min_co
     selected set until at least ``min_count`` are selected and the largest remaining distance is below
     ``tau``. Returns indices into ``desc`` in selection order.
     """
-    d = np.asarray(desc, np.float64)
-    d = d / (np.linalg.norm(d, axis=1, keepdims=True) + 1e-12)
-    n = len(d)
-    if n == 0:
-        return []
-    mean = d.mean(axis=0)
-    mean /= np.linalg.norm(mean) + 1e-12
-    first = int(np.argmax(d @ mean))
-    selected = [first]
-    delta = 1.0 - d @ d[first]               # min cosine distance to the selected set
-    delta[first] = -np.inf
-    while len(selected) < n:
-        i = int(np.argmax(delta))
-        if len(selected) >= min_count and delta[i] < tau:
+    selected: list[int] = []
+    for i, delta in _fps_steps(desc):
+        if len(selected) >= min_count and delta < tau:
             break
         selected.append(i)
-        delta = np.minimum(delta, 1.0 - d @ d[i])
-        delta[selected] = -np.inf
     return selected
+
+
+def calibrate_diversity(desc: NDArray[np.float32], labels: NDArray[np.int64], fraction: float,
+                        min_count: int = 2) -> float:
+    """The diversity threshold τ at which ``alg:representative_selection`` keeps ``fraction`` of the map.
+
+    Table 1's τ_div (and d_min, d_max) are cosine distances in the paper's descriptors' own scale; the one
+    statistic the paper reports about that scale on a built map is its density (representatives per map
+    image: ``tab:overall_localization``'s map sizes). Per place the farthest-point order and its insertion
+    distances δ do not depend on τ, and place j keeps ``max(min_count, #{δ_jk ≥ τ})`` samples (the first has
+    δ = ∞), so the total is a non-increasing step function of τ: return the largest τ whose total reaches
+    ``fraction · N`` (ties of δ included). Exact, no search over rebuilt maps.
+    """
+    labels = np.asarray(labels)
+    n = int((labels >= 0).sum())
+    per_place, floors = [], []
+    for j in np.unique(labels[labels >= 0]):
+        deltas = np.array([dl for _, dl in _fps_steps(desc[labels == j])])
+        per_place.append(np.sort(deltas))             # ascending
+        floors.append(min(min_count, len(deltas)))
+    def total(tau: float) -> int:
+        return sum(max(f, len(p) - int(np.searchsorted(p, tau, side="left")))
+                   for p, f in zip(per_place, floors, strict=True))
+
+    target = fraction * n
+    cands = np.unique(np.concatenate([p[np.isfinite(p)] for p in per_place] + [np.zeros(1)]))  # ascending
+    lo, hi = 0, len(cands) - 1          # total(cands[0] = 0) = n ≥ target; find the last index still ≥ target
+    if total(float(np.nextafter(cands[hi], np.inf))) >= target:    # the min_count floor alone reaches it
+        return float(np.nextafter(cands[hi], np.inf))
+    if total(float(cands[hi])) >= target:
+        return float(cands[hi])
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if total(float(cands[mid])) >= target:
+            lo = mid
+        else:
+            hi = mid
+    return float(cands[lo])
 
 
 @dataclass

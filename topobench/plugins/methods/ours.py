@@ -1,6 +1,8 @@
 """Method ``ours``: HDBSCAN places + farthest-point representatives + the belief-conditioned FF3D particle
-filter of the paper (``sec:description``). Presets: ``ours`` (the paper: positions-only Sim(2) rotation) and
-``ours-headings`` (rotation from the references' heading offsets, DESIGN §6)."""
+filter of the paper (``sec:description``). Presets: ``ours`` (the paper: positions-only Sim(2) rotation, Table 1's
+thresholds), ``ours-headings`` (rotation from the references' heading offsets, DESIGN §6) and ``ours-calibrated``
+(Table 1's descriptor-scale thresholds τ_div, d_min, d_max rescaled to the descriptor in use; see
+:func:`~topobench.localization.topomap.calibrate_diversity`)."""
 
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from topobench.localization.metric import observe
 from topobench.localization.topomap import (
     PlaceModels,
     appearance_loglik,
+    calibrate_diversity,
     cluster_places,
     load_npz,
     place_models,
@@ -108,7 +111,14 @@ class TopoMap(DeployableMap):
 
 
 class Ours(Method):
-    """The paper's system. ``rotation`` overrides ``alignment.rotation`` (the ``ours-headings`` preset)."""
+    """The paper's system. ``rotation`` overrides ``alignment.rotation`` (the ``ours-headings`` preset).
+
+    ``calibrate`` (the ``ours-calibrated`` preset; ``None`` = Table 1's thresholds): the representatives-per-map-
+    image density the thresholds are calibrated to. τ_div, d_min and d_max are cosine distances in the
+    descriptor's own scale; Table 1 gives them for the paper's descriptors. The map builder finds the τ_div at
+    which ``alg:representative_selection`` keeps this fraction of the map, and scales d_min and d_max by the
+    same factor τ_div / τ_div(Table 1); the thresholds used are stored in the map (``meta.json``, ``calibrated``).
+    """
 
     name = "ours"
     uses_ff3d = True
@@ -117,10 +127,13 @@ class Ours(Method):
     map_type = TopoMap
     config_sections = ("map", "filter", "references", "appearance", "alignment")
     summary_keys = ("metric_failed",)
-    default_conf: dict[str, Any] = {"rotation": None}
+    default_conf: dict[str, Any] = {"rotation": None, "calibrate": None}
 
-    def __init__(self, rotation: str | None = None) -> None:
+    def __init__(self, rotation: str | None = None, calibrate: float | None = None) -> None:
+        if calibrate is not None and not 0.0 < float(calibrate) <= 1.0:
+            raise ValueError(f"method.calibrate={calibrate!r}: expected a fraction of the map in (0, 1]")
         self.rotation = rotation
+        self.calibrate = None if calibrate is None else float(calibrate)
 
     # ------------------------------------------------------------------------------------- offline
     def build_map(self, map_sequences, map_descriptors, context: MethodContext) -> TopoMap:
@@ -135,10 +148,17 @@ class Ours(Method):
         places = place_models(poses, desc, labels, regularizer=cfg["filter"]["pose_regularizer"],
                               density=cfg["appearance"]["density"])
         size = context.ff3d.input_size if context.ff3d is not None else None
+        tau, calibrated = mc["tau_diversity"], None
+        if self.calibrate is not None:
+            tau = calibrate_diversity(desc, labels, self.calibrate, mc["min_representatives"])
+            scale = tau / mc["tau_diversity"]
+            rc = cfg["references"]
+            calibrated = {"fraction": self.calibrate, "scale": scale, "tau_diversity": tau,
+                          "d_min": rc["d_min"] * scale, "d_max": min(2.0, rc["d_max"] * scale)}
         rep_idx, rep_place = [], []
         for j in range(places.n_places):
             members = np.flatnonzero(labels == j)
-            sel = select_representatives(desc[members], mc["tau_diversity"], mc["min_representatives"])
+            sel = select_representatives(desc[members], tau, mc["min_representatives"])
             rep_idx += members[sel].tolist()
             rep_place += [j] * len(sel)
         rep_idx_a = np.array(rep_idx, np.int64)
@@ -151,7 +171,8 @@ class Ours(Method):
         K_arr = np.array(rep_K) if all(k is not None for k in rep_K) and rep_K else None
         return TopoMap(places, np.array(rep_place, np.int64), poses[rep_idx_a], desc[rep_idx_a], K_arr, rep_idx_a,
                        images=images, meta={"input_size": list(size) if size else None,
-                                            "n_map_frames": len(frames)})
+                                            "n_map_frames": len(frames),
+                                            **({"calibrated": calibrated} if calibrated else {})})
 
     # -------------------------------------------------------------------------------------- online
     def _metric_observation(self, m: TopoMap, cand_places: np.ndarray, q: QueryFrame, q_img: np.ndarray,
@@ -159,9 +180,10 @@ class Ours(Method):
         """References (``alg:reference_selection``) + FF3D (``eq:metric_model_call``) + Sim(2) alignment."""
         cfg = context.config
         rc = cfg["references"]
+        lim = m.meta.get("calibrated") or rc
         with context.timer("references"):
             cands = m.reps_of(cand_places)
-            sel = pf.select_references(m.rep_desc[cands], q.descriptor, rc["k"], rc["d_min"], rc["d_max"])
+            sel = pf.select_references(m.rep_desc[cands], q.descriptor, rc["k"], lim["d_min"], lim["d_max"])
             refs = cands[sel]
             ref_imgs = [m.image(int(r)) for r in refs]
         diag["n_candidates"] = len(cands)
@@ -243,7 +265,7 @@ class Ours(Method):
                     l_met = None if x_g is None else pf.metric_loglik(x, x_g, fc["sigma_g"])
                     w = pf.update_weights(w, pf.fuse_logliks(l_app, l_met, fc["alpha"]))
             with context.timer("filter"):
-                pose, place, _ = pf.dominant_mode(x, w, c, cell=cell)
+                pose, place, _ = pf.dominant_mode(x, w, c, cell=cell, scope=fc["mode"])
                 n_eff = pf.effective_sample_size(w)
                 resampled = n_eff < fc["resample_fraction"] * n_p
                 if resampled:
