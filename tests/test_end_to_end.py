@@ -27,8 +27,8 @@ def tiny_results(tmp_path_factory):
 def test_bench_run_writes_valid_results_and_prints_leaderboard(tiny_results):
     out, proc = tiny_results
     runs = list(iter_results(out))
-    assert sorted({r.run["method"] for r in runs}) == ["allom", "ours", "vpr-ff3d"]
-    assert len(runs) == 6  # 3 methods × 2 queries × 1 seed
+    assert sorted({r.run["method"] for r in runs}) == ["allom", "ours", "ours-headings", "vpr-ff3d"]
+    assert len(runs) == 8  # 4 methods × 2 queries × 1 seed
     for r in runs:
         m = r.metrics
         assert 0 <= m["auc"] <= 1 and m["n_frames"] == len(r.frames) - 1 and m["map_size_mib"] > 0
@@ -38,8 +38,8 @@ def test_bench_run_writes_valid_results_and_prints_leaderboard(tiny_results):
         np.testing.assert_allclose(f["e_p"], np.hypot(f.x - f.gt_x, f.y - f.gt_y))
         assert not f["evaluated"].iloc[0] and f["evaluated"].iloc[1:].all()
         assert {"descriptor_s", "references_s", "ff3d_s", "filter_s", "total_s"} <= set(r.timing)
-    for method in ("ours", "allom", "vpr-ff3d"):
-        assert any(line.startswith(f"| synthetic-indoor | {method}") for line in proc.stdout.splitlines())
+    for method in ("ours", "ours-headings", "allom", "vpr-ff3d"):
+        assert any(line.startswith(f"| synthetic-indoor | {method} ") for line in proc.stdout.splitlines())
     # maps: ours keeps fewer images than vpr-ff3d keeps of the full map
     size = {r.run["method"]: r.metrics["map_size_mib"] for r in runs}
     assert size["ours"] < size["vpr-ff3d"]
@@ -54,7 +54,7 @@ def test_rerun_is_resumed_and_leaderboard_reads_results(tiny_results):
     assert before == after  # nothing recomputed
     lb = run_bench("leaderboard", out, "--format", "json")
     rows = json.loads(lb.stdout)
-    assert {r["method"] for r in rows} == {"ours", "allom", "vpr-ff3d"}
+    assert {r["method"] for r in rows} == {"ours", "ours-headings", "allom", "vpr-ff3d"}
     # a changed configuration never reuses an old result
     proc = run_bench("run", "--method", "ours", "--query", "night", "--seeds", "0", *TINY,
                      "--set", "filter.alpha=0.5", "--out", out)

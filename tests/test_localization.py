@@ -303,3 +303,20 @@ def test_calibrate_diversity_hand_worked():
     tau = calibrate_diversity(d, lab, 1 / 3, 1)
     assert tau > 1 - 2**-0.5 and tau == pytest.approx(1 - 2**-0.5, abs=1e-6)
     assert select_representatives(d, tau, 1) == [2]
+
+
+def test_rotation_auto_resolves_per_method():
+    """alignment.rotation=auto: ours keeps the paper's positions-only Sim(2), vpr-ff3d the mode measured best on
+    the validation world (headings); a preset's rotation wins; an explicit value applies to every method."""
+    from topobench.plugins.methods.ours import Ours
+    from topobench.plugins.methods.vpr_ff3d import VprFF3D
+
+    def cfg(mode):
+        return {"alignment": {"rotation": mode}}
+
+    assert Ours().rotation_mode(cfg("auto")) == "positions"
+    assert Ours(rotation="headings").rotation_mode(cfg("auto")) == "headings"
+    assert VprFF3D().rotation_mode(cfg("auto")) == "headings"
+    for mode in ("positions", "headings", "joint"):
+        assert Ours().rotation_mode(cfg(mode)) == mode
+        assert VprFF3D().rotation_mode(cfg(mode)) == mode

@@ -16,7 +16,7 @@ from topobench.harness.errors import UserError
 
 __all__ = ["main"]
 
-DEFAULT_METHODS = "ours,allom,vpr-ff3d"
+DEFAULT_METHODS = "ours,ours-headings,allom,vpr-ff3d"
 DEFAULT_DESCRIPTOR = "effnet-gem"
 DEFAULT_FF3D = "opencv-sfm"
 DEFAULT_DATASET = "synthetic-indoor"
@@ -764,8 +764,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run a grid of localization runs and print the leaderboard",
                        description="Run every combination of the comma lists (and seeds); results go to --out. "
-                       "With no arguments: ours, allom and vpr-ff3d on the embedded synthetic-indoor world with "
-                       "the offline descriptor and FF3D, seeds 0,1,2.")
+                       "With no arguments: ours, ours-headings, allom and vpr-ff3d on the embedded synthetic-indoor "
+                       "world with the offline descriptor and FF3D, seeds 0,1,2.")
     r.add_argument("--method", default=DEFAULT_METHODS, help=f"comma list (default {DEFAULT_METHODS})")
     r.add_argument("--descriptor", default=DEFAULT_DESCRIPTOR, help=f"comma list (default {DEFAULT_DESCRIPTOR})")
     r.add_argument("--ff3d", default=DEFAULT_FF3D, help=f"comma list (default {DEFAULT_FF3D})")

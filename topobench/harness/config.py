@@ -48,7 +48,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "density": "distance1d",       # DESIGN §6: distance1d (ALLOM's form) | isotropic
     },
     "alignment": {
-        "rotation": "positions",       # positions (paper) | headings | joint
+        "rotation": "auto",            # auto (each method's own: ours positions = the paper; vpr-ff3d headings,
+                                       # measured best on the validation world) | positions | headings | joint
         "inlier_sigmas": 2.5,
     },
     "allom": {
@@ -66,7 +67,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 
 CHOICES: dict[str, tuple[str, ...]] = {
     "appearance.density": ("distance1d", "isotropic"),
-    "alignment.rotation": ("positions", "headings", "joint"),
+    "alignment.rotation": ("auto", "positions", "headings", "joint"),
     "filter.mode": ("place", "global"),
     "allom.weighting": ("exp", "fidelity"),
 }

@@ -19,6 +19,10 @@ def _methods(registry: Registry) -> None:
                         description="the paper: HDBSCAN places + FPS representatives + FF3D particle filter")
     registry.add_method("ours-headings", ours, conf={"rotation": "headings"},
                         description="ours with the Sim(2) rotation from the references' heading offsets")
+    # not the paper's defaults: Table 1's descriptor-scale thresholds (τ_div, d_min, d_max) rescaled so that the map
+    # keeps 24 % of its images (the fraction chosen on the validation world, dataset.seed=1, among 6 / 12 / 24 %)
+    registry.add_method("ours-calibrated", ours, conf={"calibrate": 0.24},
+                        description="ours with τ_div, d_min, d_max calibrated to keep 24 % of the map (not Table 1)")
     registry.add_method("allom", "topobench.plugins.methods.allom:Allom",
                         description="baseline ALLOM: EM places + local observation models particle filter (no FF3D)")
     registry.add_method("vpr-ff3d", "topobench.plugins.methods.vpr_ff3d:VprFF3D",

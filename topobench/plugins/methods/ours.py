@@ -212,7 +212,9 @@ class Ours(Method):
         return appearance_loglik(q.descriptor, m.places)
 
     def rotation_mode(self, cfg) -> str:
-        return self.rotation or cfg["alignment"]["rotation"]
+        """The preset's rotation, else ``alignment.rotation``; ``auto`` is the paper's positions-only Sim(2)."""
+        mode = self.rotation or cfg["alignment"]["rotation"]
+        return "positions" if mode == "auto" else mode
 
     def localize(self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame],
                  context: MethodContext) -> Iterator[Estimate]:

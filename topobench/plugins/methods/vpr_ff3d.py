@@ -85,6 +85,14 @@ class VprFF3D(Method):
     config_sections = ("references", "alignment")
     summary_keys = ("fallback",)
     default_conf: dict[str, Any] = {}
+    #: ``alignment.rotation=auto``: the rotation from the references' heading offsets. Measured on the validation
+    #: world (dataset.seed=1, every query): AUC 0.592 headings vs 0.458 joint vs 0.370 positions (README).
+    auto_rotation = "headings"
+
+    def rotation_mode(self, cfg) -> str:
+        """``alignment.rotation``; ``auto`` is :attr:`auto_rotation`."""
+        mode = cfg["alignment"]["rotation"]
+        return self.auto_rotation if mode == "auto" else mode
 
     def build_map(self, map_sequences, map_descriptors, context: MethodContext) -> ImageMap:
         frames = [f for s in map_sequences for f in s.frames]
@@ -100,6 +108,7 @@ class VprFF3D(Method):
             raise ValueError("method 'vpr-ff3d' needs an FF3D model")
         cfg = context.config
         k = int(cfg["references"]["k"])
+        rotation = self.rotation_mode(cfg)
         with context.timer("references"):
             unit_desc = unit_rows(m.desc)
         for q in query_stream:
@@ -114,7 +123,7 @@ class VprFF3D(Method):
                 K = np.concatenate([np.asarray(q.intrinsics)[None], m.K[refs]])
             pose = None
             try:
-                al = observe(context.ff3d, imgs, K, m.poses[refs], rotation=cfg["alignment"]["rotation"],
+                al = observe(context.ff3d, imgs, K, m.poses[refs], rotation=rotation,
                              inlier_sigmas=cfg["alignment"]["inlier_sigmas"], timer=context.timer)
                 pose = al.pose
                 diag.update(metric_status="ok", alignment_inliers=int(al.inliers.sum()),
