@@ -9,8 +9,11 @@ import pytest
 import torch
 
 from topobench.harness.errors import UserError
-from topobench.plugins.descriptors import dinov2
-from topobench.plugins.descriptors.official import PRESETS, OfficialDescriptor, build_preset
+from topobench.plugins.descriptors.anyloc import build_anyloc
+from topobench.plugins.descriptors.catalog import PRESETS, build_preset, create
+from topobench.plugins.descriptors.layers import build_dinov2
+from topobench.plugins.descriptors.megaloc import remap_megaloc_v1
+from topobench.plugins.descriptors.salad import sinkhorn_log
 from topobench.plugins.weights import load_strict
 
 
@@ -62,8 +65,8 @@ def test_key_layouts_match_the_official_checkpoints(models):
 
 def test_vitg14_matches_the_reference_count_on_the_meta_device():
     with torch.device("meta"):
-        g = dinov2.build_dinov2("vitg14")
-        a = dinov2.build_anyloc()
+        g = build_dinov2("vitg14")
+        a = build_anyloc()
     assert _params(g) == 1_136_480_768   # reference §2.6: ViT-g/14 = 1,136,480,768
     keys = g.state_dict()
     assert "blocks.39.mlp.w12.weight" in keys and keys["blocks.39.mlp.w12.weight"].shape == (8192, 1536)
@@ -76,7 +79,7 @@ def test_outputs_have_the_documented_dimension_and_unit_norm(models, name, size,
     with torch.inference_mode():
         y = models[name](torch.randn(2, 3, size, size))
     assert y.shape == (2, dim) and torch.allclose(y.norm(dim=1), torch.ones(2), atol=1e-5)
-    assert PRESETS[name]["dim"] == dim
+    assert PRESETS[name].dim == dim
 
 
 def test_megaloc_resizes_to_multiples_of_14_and_maps_the_old_layout(models, tmp_path):
@@ -90,7 +93,7 @@ def test_megaloc_resizes_to_multiples_of_14_and_maps_the_old_layout(models, tmp_
     fresh = build_preset("megaloc")
     with pytest.raises(UserError, match="unexpected backbone.model"):   # without the remap: loud, not silent
         load_strict(fresh, tmp_path / "megaloc.torch")
-    load_strict(fresh, tmp_path / "megaloc.torch", remap=dinov2.remap_megaloc_v1)
+    load_strict(fresh, tmp_path / "megaloc.torch", remap=remap_megaloc_v1)
     assert torch.equal(fresh.state_dict()["backbone.blocks.5.attn.qkv.weight"],
                        models["megaloc"].state_dict()["backbone.blocks.5.attn.qkv.weight"])
 
@@ -101,15 +104,15 @@ def test_sinkhorn_marginals():
     row to n − m."""
     torch.manual_seed(1)
     S = torch.randn(2, 4, 30)
-    P = dinov2.sinkhorn_log(S, torch.tensor(0.5), iters=3).exp()
+    P = sinkhorn_log(S, torch.tensor(0.5), iters=3).exp()
     assert P.shape == (2, 5, 30)
     torch.testing.assert_close(P.sum(dim=1), torch.ones(2, 30))
-    Pc = dinov2.sinkhorn_log(S, torch.tensor(0.5), iters=200).exp()
+    Pc = sinkhorn_log(S, torch.tensor(0.5), iters=200).exp()
     n, m = 30, 4
     torch.testing.assert_close(Pc.sum(dim=2)[:, :m], torch.full((2, m), 1.0), atol=1e-4, rtol=0)  # (n+m)·1/(n+m)
     torch.testing.assert_close(Pc.sum(dim=2)[:, m], torch.full((2,), float(n - m)), atol=1e-3, rtol=0)
     with pytest.raises(ValueError, match="more features than clusters"):
-        dinov2.sinkhorn_log(torch.randn(1, 8, 8), torch.tensor(1.0))
+        sinkhorn_log(torch.randn(1, 8, 8), torch.tensor(1.0))
 
 
 def test_cricavpr_descriptors_depend_on_the_batch_and_the_policy_is_pinned(models):
@@ -124,7 +127,7 @@ def test_cricavpr_descriptors_depend_on_the_batch_and_the_policy_is_pinned(model
 
 def test_anyloc_vlad_against_a_hand_computation():
     torch.manual_seed(2)
-    m = dinov2.build_anyloc(arch="vits14", layer=5, clusters=4).eval()
+    m = build_anyloc(arch="vits14", layer=5, clusters=4).eval()
     m.centers.copy_(torch.randn(4, 384))
     x = torch.randn(1, 3, 56, 70)
     with torch.inference_mode():
@@ -150,37 +153,37 @@ def test_anyloc_vlad_against_a_hand_computation():
 def test_preprocessing_sizes(tmp_path):
     for name, want in [("salad", (322, 322)), ("boq-dinov2", (322, 322)), ("cricavpr", (224, 224)),
                        ("megaloc", (240, 320)), ("anyloc", (238, 308))]:
-        spec = PRESETS[name]["weights"]
+        spec = PRESETS[name].weights
         (tmp_path / spec.filename).write_bytes(b"")   # located only, never loaded
         kw = {"centers": str(tmp_path / "c.pt")} if name == "anyloc" else {}
         if name == "anyloc":
             (tmp_path / "c.pt").write_bytes(b"")
-        d = OfficialDescriptor(name, weights=str(tmp_path / spec.filename), **kw)
+        d = create(name, weights=str(tmp_path / spec.filename), **kw)
         x = d.preprocess([np.full((240, 320, 3), 128, np.uint8)])
         assert tuple(x.shape[-2:]) == want, name   # (H, W)
         np.testing.assert_allclose(x[0, :, 0, 0].numpy(), (128 / 255 - np.array([0.485, 0.456, 0.406]))
                                    / np.array([0.229, 0.224, 0.225]), atol=1e-5)
-    assert OfficialDescriptor("cricavpr", weights=str(tmp_path / "CricaVPR.pth")).batch_size == 16
+    assert create("cricavpr", weights=str(tmp_path / "CricaVPR.pth")).batch_size == 16
 
 
 def test_anyloc_needs_both_files_and_loads_them(tmp_path, monkeypatch):
     monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path))
     with pytest.raises(UserError, match="dinov2_vitg14_pretrain.pth"):
-        OfficialDescriptor("anyloc")
+        create("anyloc")
     (tmp_path / "anyloc").mkdir()
     (tmp_path / "anyloc" / "dinov2_vitg14_pretrain.pth").write_bytes(b"")
     with pytest.raises(UserError, match=r"dinov2_vitg14_l31_value_c32_urban_c_centers\.pt.*descriptor\.centers"):
-        OfficialDescriptor("anyloc", domain="urban")
+        create("anyloc", domain="urban")
     with pytest.raises(UserError, match="domain"):
-        OfficialDescriptor("anyloc", domain="underwater")
+        create("anyloc", domain="underwater")
     # the loading path on a small ViT: backbone file (official keys, no prefix) strict, centres into the buffer
     torch.manual_seed(3)
-    src = dinov2.build_dinov2("vits14")
+    src = build_dinov2("vits14")
     torch.save(src.state_dict(), tmp_path / "backbone.pth")
     torch.save(torch.randn(4, 384), tmp_path / "centers.pt")
-    m = dinov2.build_anyloc(arch="vits14", layer=5, clusters=4)
+    m = build_anyloc(arch="vits14", layer=5, clusters=4)
     load_strict(m.backbone, tmp_path / "backbone.pth")
-    from topobench.plugins.descriptors.official import load_anyloc_centers
+    from topobench.plugins.descriptors.anyloc import load_anyloc_centers
 
     load_anyloc_centers(m, tmp_path / "centers.pt")
     torch.testing.assert_close(m.centers, torch.load(tmp_path / "centers.pt"))

@@ -7,7 +7,7 @@ import torch
 
 from tests.conftest import run_bench
 from topobench.harness.errors import UserError
-from topobench.plugins.descriptors.official import PRESETS, OfficialDescriptor, build_preset
+from topobench.plugins.descriptors.catalog import PRESETS, build_preset, create
 from topobench.plugins.weights import load_strict
 
 
@@ -48,7 +48,7 @@ def _fake_weights(tmp_path, preset, wrap=None, drop=None, extra=None):
         state = {f"module.{k}": v for k, v in state.items()}
     elif wrap == "lightning":
         state = {"state_dict": state, "epoch": 3}
-    path = tmp_path / PRESETS[preset]["weights"].filename
+    path = tmp_path / PRESETS[preset].weights.filename
     torch.save(state, path)
     return path
 
@@ -59,8 +59,8 @@ def test_imret_checkpoint_with_meta(tmp_path, monkeypatch):
     torch.manual_seed(1)
     state = {"meta": {"architecture": "resnet101", "pooling": "gem", "whitening": True, "mean": [0.4, 0.5, 0.6],
                       "std": [0.2, 0.2, 0.2]}, "state_dict": build_preset("imret").state_dict()}
-    torch.save(state, tmp_path / "imret" / PRESETS["imret"]["weights"].filename)
-    d = OfficialDescriptor("imret", device="cpu")
+    torch.save(state, tmp_path / "imret" / PRESETS["imret"].weights.filename)
+    d = create("imret", device="cpu")
     out = d.describe([np.full((64, 80, 3), 90, np.uint8)])
     assert out.shape == (1, 2048) and d.mean == (0.4, 0.5, 0.6)
     assert d.preprocess([np.zeros((1200, 1600, 3), np.uint8)]).shape == (1, 3, 768, 1024)  # longer side 1024
@@ -89,7 +89,7 @@ def test_descriptor_runs_with_loaded_weights(tmp_path, monkeypatch):
     monkeypatch.setenv("TOPOBENCH_WEIGHTS", str(tmp_path))
     (tmp_path / "mixvpr128").mkdir()
     _fake_weights(tmp_path / "mixvpr128", "mixvpr128")
-    d = OfficialDescriptor("mixvpr128", device="cpu")
+    d = create("mixvpr128", device="cpu")
     imgs = [np.random.default_rng(i).integers(0, 255, (120, 160, 3), dtype=np.uint8) for i in range(3)]
     out = d.describe(imgs)
     assert out.shape == (3, 128) and out.dtype == np.float32
@@ -116,7 +116,7 @@ def test_without_weights_one_clear_message_before_any_work(tmp_path):
 
 def test_netvlad_architecture_and_mat_loading(tmp_path):
     from tests.dataset_fixtures import write_netvlad_mat
-    from topobench.plugins.descriptors.official import build_netvlad, load_netvlad_mat
+    from topobench.plugins.descriptors.netvlad import build_netvlad, load_netvlad_mat
 
     assert _params(build_netvlad(whiten_dim=None)) / 1e6 == pytest.approx(14.78, abs=0.006)
     assert 14.78e6 + 32768 * 4096 + 4096 == pytest.approx(149.0e6, rel=1e-3)  # the reference's whitened count
@@ -142,7 +142,7 @@ def test_netvlad_architecture_and_mat_loading(tmp_path):
 
 def test_netvlad_preprocessing_is_rgb_255_minus_the_mean(tmp_path):
     (tmp_path / "Pitts30K_struct.mat").write_bytes(b"")  # only located here, never loaded
-    d = OfficialDescriptor("netvlad", weights=str(tmp_path / "Pitts30K_struct.mat"))
+    d = create("netvlad", weights=str(tmp_path / "Pitts30K_struct.mat"))
     x = d.preprocess([np.full((4, 6, 3), 200, np.uint8)])
     np.testing.assert_allclose(x[0, :, 0, 0].numpy(), 200 - d.rgb_mean, atol=1e-4)
     assert d.dim == 4096 and x.shape == (1, 3, 4, 6)  # any size
@@ -160,7 +160,7 @@ def test_boq_keys_shape_and_input_size(tmp_path):
         y = m(torch.randn(2, 3, 96, 96))
     assert y.shape == (2, 16384) and torch.allclose(y.norm(dim=1), torch.ones(2), atol=1e-5)
     (tmp_path / "resnet50_16384.pth").write_bytes(b"")  # located only
-    d = OfficialDescriptor("boq", weights=str(tmp_path / "resnet50_16384.pth"))
+    d = create("boq", weights=str(tmp_path / "resnet50_16384.pth"))
     assert d.preprocess([np.zeros((240, 320, 3), np.uint8)]).shape == (1, 3, 384, 384)
 
 
@@ -175,7 +175,7 @@ def test_each_family_passes_the_plugin_conformance_check(tmp_path, preset):
 
     torch.manual_seed(0)
     state = build_preset(preset).state_dict()
-    path = tmp_path / PRESETS[preset]["weights"].filename
+    path = tmp_path / PRESETS[preset].weights.filename
     if path.suffix == ".safetensors":   # MegaLoc's published format
         from safetensors.torch import save_file
 
@@ -183,20 +183,20 @@ def test_each_family_passes_the_plugin_conformance_check(tmp_path, preset):
     else:
         path = path.with_suffix(".pth") if path.suffix == ".mat" else path
         torch.save(state, path)
-    d = OfficialDescriptor(preset, weights=str(path), device="cpu", batch_size=2)
+    d = create(preset, weights=str(path), device="cpu", batch_size=2)
     images = rendered_view_set(3)[0]
     out = check_descriptor(d, images, batch_invariant=preset != "cricavpr")   # CricaVPR: batch-dependent by design
-    assert out.shape == (3, PRESETS[preset]["dim"])
+    assert out.shape == (3, PRESETS[preset].dim)
     assert d.fingerprint["weights_sha256"] and (preset != "cricavpr" or d.fingerprint["batch_size"] == 2)
 
 
 def test_anyloc_conformance_on_a_small_vit(tmp_path):
     """AnyLoc's loading and describing path (backbone file + vocabulary file, crop to multiples of 14) on a
     ViT-S/14 read at block 5 — the ViT-g/14 itself is 1.1 B parameters (counted on the meta device elsewhere)."""
-    from topobench.plugins.descriptors.dinov2 import build_anyloc
+    from topobench.plugins.descriptors.anyloc import AnyLoc, build_anyloc
     from topobench.testing import check_descriptor, rendered_view_set
 
-    class SmallAnyLoc(OfficialDescriptor):
+    class SmallAnyLoc(AnyLoc):
         def build(self):
             return build_anyloc("vits14", layer=5, clusters=32)
 
@@ -250,7 +250,7 @@ def test_fetch_downloads_atomically_checks_the_checksum_and_refuses_offline(tmp_
         fetch_weights(wrong, line=lambda t: None)
     assert not list((tmp_path / "w" / "bad").iterdir())   # nothing half-written
     with pytest.raises(UserError, match="cannot be fetched automatically"):
-        fetch_weights(PRESETS["mixvpr512"]["weights"], line=lambda t: None)   # Google Drive
+        fetch_weights(PRESETS["mixvpr512"].weights, line=lambda t: None)   # Google Drive
     monkeypatch.setenv("TOPOBENCH_OFFLINE", "1")
     with pytest.raises(UserError, match="TOPOBENCH_OFFLINE"):
         fetch_weights(spec, line=lambda t: None)
@@ -260,9 +260,9 @@ def test_fetch_downloads_atomically_checks_the_checksum_and_refuses_offline(tmp_
 
 def test_a_configured_folder_without_the_file_says_so(tmp_path):
     with pytest.raises(UserError, match=r"has no resnet50_MixVPR_128_channels\(64\)_rows\(2\)\.ckpt"):
-        OfficialDescriptor("mixvpr128", weights=str(tmp_path))
+        create("mixvpr128", weights=str(tmp_path))
     with pytest.raises(UserError, match="does not exist"):
-        OfficialDescriptor("mixvpr128", weights=str(tmp_path / "nope.ckpt"))
+        create("mixvpr128", weights=str(tmp_path / "nope.ckpt"))
 
 
 def test_a_checkpoint_is_hashed_once_until_it_changes(tmp_path, monkeypatch):

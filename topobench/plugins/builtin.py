@@ -37,18 +37,15 @@ def _descriptors(registry: Registry) -> None:
 
 
 def _official_descriptors(registry: Registry) -> None:
-    from topobench.plugins.descriptors.official import PRESETS, anyloc_centers_spec
+    """One entry per official preset (topobench.plugins.descriptors.catalog: one module per family)."""
+    from topobench.plugins.descriptors.catalog import FAMILIES
     from topobench.plugins.weights import weights_status
 
-    def anyloc_files(conf):
-        return [(anyloc_centers_spec(conf.get("domain") or "indoor"), "centers")]
-
-    for name, spec in PRESETS.items():
-        extra = anyloc_files if spec["family"] == "anyloc" else None
-        registry.add_descriptor(name, "topobench.plugins.descriptors.official:OfficialDescriptor",
-                                conf={"preset": name}, status=weights_status(spec["weights"], extra),
-                                description=f"{spec['family']} {spec['backbone']}, {spec['dim']}-d (official weights: "
-                                f"{spec['weights'].filename})")
+    for family in FAMILIES:
+        for name, preset in family.presets.items():
+            registry.add_descriptor(name, family, conf={"preset": name},
+                                    status=weights_status(preset.weights, family.extra_files),
+                                    description=preset.description)
 
 
 def _ff3d(registry: Registry) -> None:
