@@ -494,7 +494,7 @@ def _plot_map(args: argparse.Namespace, out: Path) -> Path:
 
     registry = get_registry()
     cls = registry.get("method", args.method).load()
-    from topobench.plugins.methods.ours import TopoMap
+    from topobench.localization.topomap import TopoMap
 
     if getattr(cls, "map_type", None) is not TopoMap:
         raise UserError(f"method {args.method!r} does not build a topometric map (plot map draws ours' places)")

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from topobench.geometry import se2
+from topobench.localization.retrieval import retrieve, unit_rows
 
 __all__ = ["Episode", "aliased_frames", "find_episodes", "window_stats", "summarise", "plot_window_errors",
            "plot_references"]
@@ -51,8 +52,6 @@ def aliased_frames(map_poses: np.ndarray, map_desc: np.ndarray, query_poses: np.
     top-``k`` indices, best first) and ``nearest_retrieved_m`` (the closest retrieved image's distance).
     ``min_distance`` > 0 is a stricter variant: every retrieved image must also lie at least that far from
     the true pose (retrieval pointing elsewhere, not merely imprecise)."""
-    from topobench.plugins.methods.vpr_ff3d import retrieve, unit_rows
-
     r, delta = tolerance
     unit = unit_rows(map_desc)
     retrieved = np.stack([retrieve(unit, q, k, normalized=True) for q in np.asarray(query_desc)])
@@ -98,9 +97,9 @@ def plot_window_errors(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], e
                        title: str = "") -> Path:
     """Position error over the window: one line per method (seeded methods: thin per-seed lines and their
     mean), the aliased episode shaded."""
-    from topobench.leaderboard.plots import _figure, _save
+    from topobench.leaderboard.plots import new_figure, save_figure
 
-    plt, fig = _figure(7.5, 3.2)
+    plt, fig = new_figure(7.5, 3.2)
     ax = fig.add_subplot(1, 1, 1)
     ax.axvspan(episode.start, episode.end, color="0.85", label="aliased episode (VPR)")
     styles = {"vpr-ff3d": dict(color="black", ls="--"), "ours": dict(color="tab:blue")}
@@ -122,17 +121,17 @@ def plot_window_errors(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], e
     ax.legend(fontsize=8, loc="upper right")
     if title:
         ax.set_title(title, fontsize=9)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_references(query_image: np.ndarray, rows: dict[str, tuple[list[np.ndarray], list[str]]], path: Path,
                     title: str = "") -> Path:
     """The query image and, per method, the reference images it chose at one frame (captions: distance of
     each reference from the query's true pose)."""
-    from topobench.leaderboard.plots import _figure, _save
+    from topobench.leaderboard.plots import new_figure, save_figure
 
     ncols = 1 + max((len(v[0]) for v in rows.values()), default=0)
-    plt, fig = _figure(1.6 * ncols, 1.5 * len(rows) + 0.4)
+    plt, fig = new_figure(1.6 * ncols, 1.5 * len(rows) + 0.4)
     for r, (name, (imgs, caps)) in enumerate(rows.items()):
         for c in range(ncols):
             ax = fig.add_subplot(len(rows), ncols, r * ncols + c + 1)
@@ -145,7 +144,7 @@ def plot_references(query_image: np.ndarray, rows: dict[str, tuple[list[np.ndarr
                 ax.set_title(caps[c - 1], fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def summarise(results: list[Any], episode: Episode) -> list[dict[str, Any]]:

@@ -18,13 +18,14 @@ import numpy as np
 from topobench.harness.errors import UserError
 from topobench.harness.results import RunResult
 
-__all__ = ["plot_trajectory", "plot_errors_over_frames", "plot_recall", "plot_topomap", "plot_sweep", "plot_tradeoff",
-           "recall_curve", "run_label"]
+__all__ = ["new_figure", "save_figure", "plot_trajectory", "plot_errors_over_frames", "plot_recall", "plot_topomap",
+           "plot_sweep", "plot_tradeoff", "recall_curve", "run_label"]
 
 _SUFFIXES = (".png", ".svg")
 
 
-def _figure(width: float = 6.4, height: float = 4.8):
+def new_figure(width: float = 6.4, height: float = 4.8):
+    """``(pyplot, figure)`` on the headless Agg backend, ``width × height`` inches at 100 dpi."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -33,7 +34,8 @@ def _figure(width: float = 6.4, height: float = 4.8):
     return plt, plt.figure(figsize=(width, height), dpi=100)
 
 
-def _save(plt, fig, path: Path) -> Path:
+def save_figure(plt, fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (``.png`` or ``.svg``, folders created), close it, return the path."""
     path = Path(path)
     if path.suffix.lower() not in _SUFFIXES:
         raise UserError(f"{path}: plots are written as .png or .svg")
@@ -59,7 +61,7 @@ def plot_trajectory(result: RunResult, path: Path, clip: float | None = None) ->
     f = _evaluated(result)
     r_tol = float(result.metrics.get("tolerance_r", 0.5))
     clip = clip or 4 * r_tol
-    plt, fig = _figure()
+    plt, fig = new_figure()
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(f["gt_x"], f["gt_y"], "-", color="0.6", lw=2, label="ground truth")
     sc = ax.scatter(f["x"], f["y"], c=np.minimum(f["e_p"], clip), cmap="viridis", vmin=0, vmax=clip, s=10,
@@ -72,7 +74,7 @@ def plot_trajectory(result: RunResult, path: Path, clip: float | None = None) ->
     ax.set_title(f"{run_label(result, ('method', 'descriptor', 'ff3d'))} — {result.run['query']}, "
                  f"seed {result.run.get('seed')}\nAUC {m['auc']:.3f}, e_p median {m['ep_median']:.2f} m", fontsize=9)
     ax.legend(loc="best", fontsize=8)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_errors_over_frames(results: Sequence[RunResult], path: Path, fields: Sequence[str] = ("method",),
@@ -84,7 +86,7 @@ def plot_errors_over_frames(results: Sequence[RunResult], path: Path, fields: Se
     if len(queries) > 1:
         raise UserError(f"error-over-frames compares runs on one query; got {sorted(queries)} "
                         "(filter with --where query=NAME)")
-    plt, fig = _figure(8, 4)
+    plt, fig = new_figure(8, 4)
     ax = fig.add_subplot(1, 1, 1)
     for r in results:
         f = _evaluated(r)
@@ -99,7 +101,7 @@ def plot_errors_over_frames(results: Sequence[RunResult], path: Path, fields: Se
     ds, q = next(iter(queries))
     ax.set_title(f"{ds}: {q}", fontsize=10)
     ax.legend(fontsize=8)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def recall_curve(e_p: np.ndarray, e_theta: np.ndarray, r: float, delta: float, lambdas: np.ndarray) -> np.ndarray:
@@ -120,7 +122,7 @@ def plot_recall(results: Iterable[RunResult], path: Path, fields: Sequence[str] 
     if not groups:
         raise UserError("no runs to plot")
     lam = np.linspace(0, 1, n)
-    plt, fig = _figure(5.5 * len(groups), 4.5)
+    plt, fig = new_figure(5.5 * len(groups), 4.5)
     for k, (ds, by_group) in enumerate(sorted(groups.items()), 1):
         ax = fig.add_subplot(1, len(groups), k)
         for gkey, queries in sorted(by_group.items(), key=lambda kv: str(kv[0])):
@@ -146,7 +148,7 @@ def plot_recall(results: Iterable[RunResult], path: Path, fields: Sequence[str] 
         ax.set_title(ds, fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_topomap(map_dir: Path, path: Path, map_poses: np.ndarray | None = None, n_sigma: float = 2.0) -> Path:
@@ -155,11 +157,11 @@ def plot_topomap(map_dir: Path, path: Path, map_poses: np.ndarray | None = None,
     arrow, its representatives as dots; ``map_poses`` (optional) in grey underneath."""
     from matplotlib.patches import Ellipse
 
-    from topobench.plugins.methods.ours import TopoMap
+    from topobench.localization.topomap import TopoMap
 
     m = TopoMap.load(Path(map_dir))
     pl = m.places
-    plt, fig = _figure(7, 6)
+    plt, fig = new_figure(7, 6)
     ax = fig.add_subplot(1, 1, 1)
     if map_poses is not None:
         ax.plot(map_poses[:, 0], map_poses[:, 1], ".", color="0.8", ms=1, label="map frames")
@@ -184,7 +186,7 @@ def plot_topomap(map_dir: Path, path: Path, map_poses: np.ndarray | None = None,
     ax.set_ylabel("y [m]")
     ax.set_title(f"{pl.n_places} places, {len(m.rep_place)} representatives "
                  f"(ellipses {n_sigma:g}σ, arrows: mean heading)", fontsize=9)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_sweep(rows: Sequence[Mapping[str, Any]], param: str, path: Path, metric: str = "auc",
@@ -202,7 +204,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], param: str, path: Path, metric
         raise UserError(f"{param} takes one value ({values[0]!r}) in these results: nothing is swept")
     agg = aggregate(rows, keys=[metric], group=(group, param))
     datasets = sorted({k[-1] for k in agg if k[-1] != "*"})
-    plt, fig = _figure(5.5 * len(datasets), 4.2)
+    plt, fig = new_figure(5.5 * len(datasets), 4.2)
     numeric = all(isinstance(v, int | float) for v in values)
     for k, ds in enumerate(datasets, 1):
         ax = fig.add_subplot(1, len(datasets), k)
@@ -220,7 +222,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], param: str, path: Path, metric
         ax.set_title(ds, fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def plot_tradeoff(points: Mapping[str, tuple[float, float]], path: Path, xlabel: str, ylabel: str = "AUC",
@@ -229,7 +231,7 @@ def plot_tradeoff(points: Mapping[str, tuple[float, float]], path: Path, xlabel:
     layout of the paper's descriptor figure and of ``tab:geometry_ablation``."""
     if not points:
         raise UserError("nothing to plot: no plugin has both values")
-    plt, fig = _figure(6.0, 4.2)
+    plt, fig = new_figure(6.0, 4.2)
     ax = fig.add_subplot(1, 1, 1)
     for name, (x, y) in sorted(points.items()):
         ax.plot([x], [y], "o", color="tab:blue")
@@ -241,4 +243,4 @@ def plot_tradeoff(points: Mapping[str, tuple[float, float]], path: Path, xlabel:
     ax.grid(alpha=0.3)
     if title:
         ax.set_title(title, fontsize=10)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)

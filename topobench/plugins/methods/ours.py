@@ -4,9 +4,7 @@ filter of the paper (``sec:description``). Presets: ``ours`` (the paper: positio
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Iterable, Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,90 +19,18 @@ from topobench.harness.specs import (
     QueryFrame,
 )
 from topobench.localization import filter as pf
-from topobench.localization.images import decode_image, encode_jpeg, resize_with_intrinsics
+from topobench.localization.images import encode_jpeg, resize_with_intrinsics
 from topobench.localization.metric import observe
 from topobench.localization.topomap import (
-    PlaceModels,
+    TopoMap,
     appearance_loglik,
     cluster_places,
-    load_npz,
     place_models,
-    save_npz,
     select_representatives,
-    write_json,
 )
 
+#: ``TopoMap`` lives in topobench.localization.topomap; re-exported for old imports
 __all__ = ["Ours", "TopoMap"]
-
-
-class TopoMap(DeployableMap):
-    """The deployable topometric map: place models + representatives (resized JPEG images, poses,
-    descriptors, rescaled intrinsics). Serialised as npz/json/jpg (no pickle)."""
-
-    def __init__(self, places: PlaceModels, rep_place: np.ndarray, rep_pose: np.ndarray, rep_desc: np.ndarray,
-                 rep_K: np.ndarray | None, rep_index: np.ndarray, images: list[bytes] | None = None,
-                 image_dir: Path | None = None, meta: dict[str, Any] | None = None) -> None:
-        self.places = places
-        self.rep_place = rep_place
-        self.rep_pose = rep_pose
-        self.rep_desc = rep_desc
-        self.rep_K = rep_K
-        self.rep_index = rep_index
-        self._jpeg = images
-        self._dir = image_dir
-        self.meta = meta or {}
-        self._decoded: OrderedDict[int, np.ndarray] = OrderedDict()
-        order = np.argsort(rep_place, kind="stable")
-        self._by_place = np.split(order, np.cumsum(np.bincount(rep_place, minlength=places.n_places))[:-1])
-
-    def reps_of(self, places: Iterable[int]) -> np.ndarray:
-        """Representatives of the given places, in place order (the ordered candidate list)."""
-        parts = [self._by_place[int(j)] for j in places]
-        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
-
-    def image(self, r: int) -> np.ndarray:
-        hit = self._decoded.get(r)
-        if hit is None:
-            if self._dir is not None:
-                hit = decode_image(self._dir / f"{r:05d}.jpg")
-            else:
-                import cv2
-
-                buf = np.frombuffer(self._jpeg[r], np.uint8)
-                hit = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-            self._decoded[r] = hit
-            if len(self._decoded) > 512:
-                self._decoded.popitem(last=False)
-        else:
-            self._decoded.move_to_end(r)
-        return hit
-
-    def save(self, directory: Path) -> None:
-        directory = Path(directory)
-        (directory / "images").mkdir(parents=True, exist_ok=True)
-        save_npz(directory / "places.npz", self.places.arrays())
-        reps = {"rep_place": self.rep_place, "rep_pose": self.rep_pose, "rep_desc": self.rep_desc,
-                "rep_index": self.rep_index}
-        if self.rep_K is not None:
-            reps["rep_K"] = self.rep_K
-        save_npz(directory / "representatives.npz", reps)
-        write_json(directory / "meta.json", {**self.meta, "density": self.places.density, "n_places":
-                                             self.places.n_places, "n_representatives": len(self.rep_place)})
-        for r in range(len(self.rep_place)):
-            data = self._jpeg[r] if self._jpeg is not None else (self._dir / f"{r:05d}.jpg").read_bytes()
-            (directory / "images" / f"{r:05d}.jpg").write_bytes(data)
-
-    @classmethod
-    def load(cls, directory: Path) -> "TopoMap":
-        import json
-
-        directory = Path(directory)
-        meta = json.loads((directory / "meta.json").read_text())
-        p = load_npz(directory / "places.npz")
-        places = PlaceModels(p["mu_p"], p["cov_p"], p["mu_d"], p["sigma2_d"], p["counts"], meta["density"])
-        r = load_npz(directory / "representatives.npz")
-        return cls(places, r["rep_place"], r["rep_pose"], r["rep_desc"], r.get("rep_K"), r["rep_index"],
-                   image_dir=directory / "images", meta=meta)
 
 
 class Ours(Method):

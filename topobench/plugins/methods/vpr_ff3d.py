@@ -18,28 +18,11 @@ from topobench.geometry import DegenerateAlignment
 from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, Method, MethodContext, QueryFrame
 from topobench.localization.images import decode_image
 from topobench.localization.metric import observe
+from topobench.localization.retrieval import retrieve, unit_rows
 from topobench.localization.topomap import load_npz, save_npz
 
+#: ``retrieve`` and ``unit_rows`` live in topobench.localization.retrieval; re-exported for old imports
 __all__ = ["VprFF3D", "ImageMap", "retrieve", "unit_rows"]
-
-
-def unit_rows(desc: np.ndarray) -> np.ndarray:
-    """Rows scaled to unit L2 norm (float64): cosine similarity becomes a dot product."""
-    m = np.asarray(desc, np.float64)
-    return m / (np.linalg.norm(m, axis=1, keepdims=True) + 1e-12)
-
-
-def retrieve(map_desc: np.ndarray, q: np.ndarray, k: int, normalized: bool = False) -> np.ndarray:
-    """Indices of the ``k`` most cosine-similar map descriptors, best first (ties by index).
-
-    ``normalized=True`` says ``map_desc`` already has unit rows (:func:`unit_rows`), so a localization loop
-    normalises the map once instead of once per query."""
-    m = np.asarray(map_desc, np.float64) if normalized else unit_rows(map_desc)
-    qq = np.asarray(q, np.float64)
-    sim = m @ (qq / (np.linalg.norm(qq) + 1e-12))
-    k = min(k, len(sim))
-    part = np.argpartition(-sim, k - 1)[:k]
-    return part[np.lexsort((part, -sim[part]))]
 
 
 class ImageMap(DeployableMap):
