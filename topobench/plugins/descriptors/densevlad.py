@@ -13,7 +13,7 @@ The vocabulary and the whitening are the descriptor's *state*: fitted on the map
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import cv2
@@ -82,7 +82,7 @@ class DenseVLAD(Descriptor):
     needs_fit = True
 
     def __init__(self, k: int = 64, dim: int = 0, sampling: str = "dense", step: int = 12,
-                 scales: list[int] | None = None, max_keypoints: int = 600, train_images: int = 300,
+                 scales: Sequence[int] = (20, 32), max_keypoints: int = 600, train_images: int = 300,
                  train_features: int = 60000) -> None:
         if sampling not in ("dense", "keypoints"):
             raise ValueError(f"densevlad sampling must be 'dense' or 'keypoints', got {sampling!r}")
@@ -92,7 +92,7 @@ class DenseVLAD(Descriptor):
         self.dim = self.pca_dim or self.k * 128
         self.sampling = sampling
         self.step = int(step)
-        self.scales = [int(s) for s in (scales or [20, 32])]
+        self.scales = [int(s) for s in (scales or self.default_conf["scales"])]
         self.max_keypoints = int(max_keypoints)
         self.train_images = int(train_images)
         self.train_features = int(train_features)

@@ -12,6 +12,7 @@ not register, or fewer than ``min_views`` registered images, raise :class:`FF3DF
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,12 +35,12 @@ class Colmap(FF3DModel):
                                     "num_threads": 1}
 
     def __init__(self, max_features: int = 2048, min_views: int = 3, seed: int = 0,
-                 input_size: list[int] | None = None, num_threads: int = 1) -> None:
+                 input_size: Sequence[int] = (320, 240), num_threads: int = 1) -> None:
         self.name = "colmap"
         self.max_features = int(max_features)
         self.min_views = int(min_views)
         self.seed = int(seed)
-        self.input_size = tuple(input_size or (320, 240))
+        self.input_size = tuple(input_size or self.default_conf["input_size"])
         self.num_threads = int(num_threads)
 
     @property

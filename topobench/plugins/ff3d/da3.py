@@ -22,6 +22,7 @@ re-anchored on the query, validated.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -134,7 +135,7 @@ class DA3(TorchDevice, FF3DModel):
                                     "min_views": 3}
 
     def __init__(self, preset: str = "da3-large", weights: str | None = None, device: str = "auto",
-                 half: bool = True, process_res: int = 504, input_size: list[int] | None = None,
+                 half: bool = True, process_res: int = 504, input_size: Sequence[int] = (504, 378),
                  random_init: bool = False, min_views: int = 3) -> None:
         if preset not in DA3_PRESETS:
             raise UserError(f"unknown DA3 preset {preset!r}; presets: {', '.join(DA3_PRESETS)}")
@@ -143,7 +144,7 @@ class DA3(TorchDevice, FF3DModel):
         self.spec = weight_spec(preset)
         self.weights, self.random_init = weights, bool(random_init)
         self.process_res = int(process_res)
-        self.input_size = tuple(input_size or (504, 378))
+        self.input_size = tuple(input_size or self.default_conf["input_size"])
         self.half, self._device, self.min_views = bool(half), device, int(min_views)
         self._net = None
         self._sha: str | None = None

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,7 +54,7 @@ class OpenCVSfM(FF3DModel):
 
     def __init__(self, max_features: int = 1000, ratio: float = 0.8, essential_px: float = 1.0,
                  pnp_px: float = 3.0, min_inliers: int = 15, min_views: int = 3, min_angle_deg: float = 1.0,
-                 init_candidates: int = 4, input_size: list[int] | None = None, cache_size: int = 4096,
+                 init_candidates: int = 4, input_size: Sequence[int] = (320, 240), cache_size: int = 4096,
                  robust: str = "usac") -> None:
         self.name = "opencv-sfm"
         self.max_features = int(max_features)
@@ -64,7 +65,7 @@ class OpenCVSfM(FF3DModel):
         self.min_views = int(min_views)
         self.min_angle = np.radians(min_angle_deg)
         self.init_candidates = int(init_candidates)
-        self.input_size = tuple(input_size or (320, 240))
+        self.input_size = tuple(input_size or self.default_conf["input_size"])
         if robust not in self.ROBUST:
             raise ValueError(f"opencv-sfm: robust must be one of {sorted(self.ROBUST)}, got {robust!r}")
         self.robust = robust
