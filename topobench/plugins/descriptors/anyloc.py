@@ -77,15 +77,13 @@ def build_anyloc(arch: str = "vitg14", layer: int = 31, clusters: int = 32):
     return AnyLoc()
 
 
-PRESETS = preset_table(Preset("anyloc", "anyloc", 49152, "DINOv2 ViT-g/14 (block 31)", WeightSpec(
-    "anyloc", "dinov2_vitg14_pretrain.pth",
-    "https://dl.fbaipublicfiles.com/dinov2/dinov2_vitg14/dinov2_vitg14_pretrain.pth", "Apache-2.0")))
+PRESETS = preset_table(Preset.published(
+    "anyloc", "anyloc", 49152, "DINOv2 ViT-g/14 (block 31)", "dinov2_vitg14_pretrain.pth",
+    "https://dl.fbaipublicfiles.com/dinov2/dinov2_vitg14/dinov2_vitg14_pretrain.pth", "Apache-2.0"))
 
 
 class AnyLoc(OfficialDescriptor):
-    family: ClassVar[str] = "anyloc"
     presets = PRESETS
-    default_preset: ClassVar[str] = "anyloc"
     max_side: ClassVar[int | None] = 1024
 
     @classmethod

@@ -39,6 +39,13 @@ class Preset:
     backbone: str
     weights: WeightSpec
 
+    @classmethod
+    def published(cls, name: str, family: str, dim: int, backbone: str, filename: str, source: str, licence: str,
+                  **spec: Any) -> Preset:
+        """A preset whose weights file is stored under the preset's own name (``spec``: further
+        :class:`~topobench.plugins.weights.WeightSpec` fields, e.g. ``sha256``)."""
+        return cls(name, family, dim, backbone, WeightSpec(name, filename, source, licence, **spec))
+
     @property
     def description(self) -> str:
         return f"{self.family} {self.backbone}, {self.dim}-d (official weights: {self.weights.filename})"
@@ -59,9 +66,9 @@ class OfficialDescriptor(Descriptor):
     every family's configuration so that all official presets resolve to the same configuration keys (the run
     configuration, and with it the run id, hashes them)."""
 
-    #: the family's name, its presets and the one a bare constructor call builds
-    family: ClassVar[str] = ""
+    #: the family's presets; its name and the preset a bare constructor call builds default to the first one's
     presets: ClassVar[Mapping[str, Preset]] = {}
+    family: ClassVar[str] = ""
     default_preset: ClassVar[str] = ""
     #: fixed network input (W, H) and its interpolation (``reference/descriptors.md`` §2); None: full resolution
     input_size: ClassVar[tuple[int, int] | None] = None
@@ -77,6 +84,14 @@ class OfficialDescriptor(Descriptor):
     default_conf: ClassVar[dict[str, Any]] = {"preset": None, "weights": None, "batch_size": None,
                                               "device": "auto", "resize": None, "domain": "indoor",
                                               "centers": None, "half": False}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        first = next(iter(cls.presets.values()), None)
+        if first is not None and "family" not in vars(cls):
+            cls.family = first.family
+        if first is not None and cls.default_preset not in cls.presets:
+            cls.default_preset = first.name
 
     def __init__(self, preset: str | None = None, weights: str | None = None, batch_size: int | None = None,
                  device: str = "auto", resize: list[int] | None = None, domain: str = "indoor",

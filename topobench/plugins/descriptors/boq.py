@@ -7,7 +7,6 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import build_resnet, chain, resnet_trunk
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["boq_aggregator", "build_boq_resnet50", "BoQ", "PRESETS"]
 
@@ -73,17 +72,15 @@ def build_boq_resnet50():
     return chain(backbone=chain(net=resnet_trunk(r)), aggregator=boq_aggregator(r.out_channels, 512))
 
 
-PRESETS = preset_table(Preset("boq", "boq", 16384, "ResNet-50 (to layer3)", WeightSpec(
-    "boq", "resnet50_16384.pth",
-    "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/resnet50_16384.pth", "MIT")))
+PRESETS = preset_table(Preset.published(
+    "boq", "boq", 16384, "ResNet-50 (to layer3)", "resnet50_16384.pth",
+    "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/resnet50_16384.pth", "MIT"))
 
 
 class BoQ(OfficialDescriptor):
     """BoQ evaluates ResNet-50 at 384², bicubic."""
 
-    family: ClassVar[str] = "boq"
     presets = PRESETS
-    default_preset: ClassVar[str] = "boq"
     input_size: ClassVar[tuple[int, int] | None] = (384, 384)
 
     @classmethod

@@ -9,7 +9,6 @@ from typing import ClassVar
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.boq import boq_aggregator
 from topobench.plugins.descriptors.layers import build_dinov2, chain, patch_map
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["build_boq_dinov2", "BoQDinov2", "PRESETS"]
 
@@ -33,17 +32,15 @@ def build_boq_dinov2():
     return BoQDino()
 
 
-PRESETS = preset_table(Preset("boq-dinov2", "boq-dinov2", 12288, "DINOv2 ViT-B/14", WeightSpec(
-    "boq-dinov2", "dinov2_12288.pth",
-    "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/dinov2_12288.pth", "MIT")))
+PRESETS = preset_table(Preset.published(
+    "boq-dinov2", "boq-dinov2", 12288, "DINOv2 ViT-B/14", "dinov2_12288.pth",
+    "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/dinov2_12288.pth", "MIT"))
 
 
 class BoQDinov2(OfficialDescriptor):
     """BoQ evaluates DINOv2 at 322², bicubic."""
 
-    family: ClassVar[str] = "boq-dinov2"
     presets = PRESETS
-    default_preset: ClassVar[str] = "boq-dinov2"
     input_size: ClassVar[tuple[int, int] | None] = (322, 322)
 
     @classmethod

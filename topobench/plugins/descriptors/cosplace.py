@@ -7,7 +7,6 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import build_resnet, chain, gem_l2, resnet_trunk
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["build_cosplace", "CosPlace", "PRESETS"]
 
@@ -26,8 +25,8 @@ def build_cosplace(dim: int, depth: int = 50):
 
 def _preset(dim: int) -> Preset:
     file = f"ResNet50_{dim}_cosplace.pth"
-    return Preset(f"cosplace{dim}", "cosplace", dim, "ResNet-50", WeightSpec(
-        f"cosplace{dim}", file, f"https://github.com/gmberton/CosPlace/releases/download/v1.0/{file}", "MIT"))
+    return Preset.published(f"cosplace{dim}", "cosplace", dim, "ResNet-50", file,
+                            f"https://github.com/gmberton/CosPlace/releases/download/v1.0/{file}", "MIT")
 
 
 PRESETS = preset_table(*(_preset(d) for d in (128, 256, 512, 1024, 2048)))
@@ -36,7 +35,6 @@ PRESETS = preset_table(*(_preset(d) for d in (128, 256, 512, 1024, 2048)))
 class CosPlace(OfficialDescriptor):
     """CosPlace at full resolution, ImageNet normalisation."""
 
-    family: ClassVar[str] = "cosplace"
     presets = PRESETS
     default_preset: ClassVar[str] = "cosplace512"
 

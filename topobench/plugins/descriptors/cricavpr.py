@@ -8,7 +8,6 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import build_dinov2, gem_l2, patch_map
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["CRICA_SPLITS", "build_cricavpr", "CricaVPR", "PRESETS"]
 
@@ -53,9 +52,9 @@ def build_cricavpr():
     return CricaVPR()
 
 
-PRESETS = preset_table(Preset("cricavpr", "cricavpr", 10752, "DINOv2 ViT-B/14 + adapters", WeightSpec(
-    "cricavpr", "CricaVPR.pth", "https://github.com/Lu-Feng/CricaVPR/releases/download/v1.0/CricaVPR.pth",
-    "MIT")))
+PRESETS = preset_table(Preset.published(
+    "cricavpr", "cricavpr", 10752, "DINOv2 ViT-B/14 + adapters", "CricaVPR.pth",
+    "https://github.com/Lu-Feng/CricaVPR/releases/download/v1.0/CricaVPR.pth", "MIT"))
 
 
 class CricaVPR(OfficialDescriptor):
@@ -63,9 +62,7 @@ class CricaVPR(OfficialDescriptor):
     (default 16, the official evaluation's), the last group smaller — a sequence's descriptors are computed in
     frame order, so each frame's descriptor is determined by its 16-frame block."""
 
-    family: ClassVar[str] = "cricavpr"
     presets = PRESETS
-    default_preset: ClassVar[str] = "cricavpr"
     input_size: ClassVar[tuple[int, int] | None] = (224, 224)
     interpolation: ClassVar[str] = "linear"
     default_batch_size: ClassVar[int] = 16

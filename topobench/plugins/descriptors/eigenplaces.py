@@ -7,21 +7,19 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import Preset, preset_table
 from topobench.plugins.descriptors.cosplace import CosPlace
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["EigenPlaces", "PRESETS"]
 
 
 def _preset(dim: int) -> Preset:
     file = f"ResNet50_{dim}_eigenplaces.pth"
-    return Preset(f"eigenplaces{dim}", "eigenplaces", dim, "ResNet-50", WeightSpec(
-        f"eigenplaces{dim}", file, f"https://github.com/gmberton/EigenPlaces/releases/download/v1.0/{file}", "MIT"))
+    return Preset.published(f"eigenplaces{dim}", "eigenplaces", dim, "ResNet-50", file,
+                            f"https://github.com/gmberton/EigenPlaces/releases/download/v1.0/{file}", "MIT")
 
 
 PRESETS = preset_table(*(_preset(d) for d in (128, 256, 512, 2048)))
 
 
 class EigenPlaces(CosPlace):
-    family: ClassVar[str] = "eigenplaces"
     presets = PRESETS
     default_preset: ClassVar[str] = "eigenplaces512"

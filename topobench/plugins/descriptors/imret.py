@@ -7,7 +7,7 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import MEAN, STD, OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import build_resnet, gem_l2, resnet_trunk
-from topobench.plugins.weights import WeightSpec, load_strict, read_state
+from topobench.plugins.weights import load_strict, read_state
 
 __all__ = ["build_imret", "ImRet", "PRESETS"]
 
@@ -36,19 +36,17 @@ def build_imret(depth: int = 101, whiten: bool = True):
     return ImRet()
 
 
-PRESETS = preset_table(Preset("imret", "imret", 2048, "ResNet-101", WeightSpec(
-    "imret", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
+PRESETS = preset_table(Preset.published(
+    "imret", "imret", 2048, "ResNet-101", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
     "http://cmp.felk.cvut.cz/cnnimageretrieval/data/networks/retrieval-SfM-120k/"
-    "rSfM120k-tl-resnet101-gem-w-a155e54.pth", "MIT")))
+    "rSfM120k-tl-resnet101-gem-w-a155e54.pth", "MIT"))
 
 
 class ImRet(OfficialDescriptor):
     """ImRet: thumbnail to a longer side of 1024; mean and std from the checkpoint's ``meta`` (ImageNet's when
     it has none)."""
 
-    family: ClassVar[str] = "imret"
     presets = PRESETS
-    default_preset: ClassVar[str] = "imret"
     max_side: ClassVar[int | None] = 1024
 
     @classmethod

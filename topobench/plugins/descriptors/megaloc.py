@@ -4,12 +4,12 @@ The older ``megaloc.torch`` layout loads through :func:`remap_megaloc_v1`."""
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import PATCH, build_dinov2, chain, patch_map
 from topobench.plugins.descriptors.salad import ot_aggregator
-from topobench.plugins.weights import WeightSpec, load_strict, read_state
+from topobench.plugins.weights import load_strict, read_state
 
 __all__ = ["build_megaloc", "remap_megaloc_v1", "MegaLoc", "PRESETS"]
 
@@ -51,15 +51,14 @@ def remap_megaloc_v1(state: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-PRESETS = preset_table(Preset("megaloc", "megaloc", 8448, "DINOv2 ViT-B/14", WeightSpec(
-    "megaloc", "model.safetensors", "https://huggingface.co/gberton/MegaLoc (model.safetensors; the older "
-    "https://github.com/gmberton/MegaLoc/releases/download/v1.0/megaloc.torch also loads)", "MIT")))
+PRESETS = preset_table(Preset.published(
+    "megaloc", "megaloc", 8448, "DINOv2 ViT-B/14", "model.safetensors",
+    "https://huggingface.co/gberton/MegaLoc (model.safetensors; the older "
+    "https://github.com/gmberton/MegaLoc/releases/download/v1.0/megaloc.torch also loads)", "MIT"))
 
 
 class MegaLoc(OfficialDescriptor):
-    family: ClassVar[str] = "megaloc"
     presets = PRESETS
-    default_preset: ClassVar[str] = "megaloc"
 
     @classmethod
     def architecture(cls, preset: Preset):

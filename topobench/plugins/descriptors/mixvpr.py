@@ -8,7 +8,6 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import build_resnet, chain
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["MIXVPR_SHAPES", "MIXVPR_FILES", "build_mixvpr", "MixVPR", "PRESETS"]
 
@@ -54,15 +53,15 @@ def build_mixvpr(dim: int = 512, in_channels: int = 1024, in_hw: int = 20, mix_d
     return chain(backbone=chain(model=build_resnet(50, drop_layer4=True)), aggregator=Aggregator())
 
 
-PRESETS = preset_table(*(Preset(f"mixvpr{dim}", "mixvpr", dim, "ResNet-50 (to layer3)", WeightSpec(
-    f"mixvpr{dim}", file, "Google Drive links in the README of github.com/amaralibey/MixVPR",
-    "no licence file (all rights reserved unless the authors say otherwise)")) for dim, file in MIXVPR_FILES.items()))
+PRESETS = preset_table(*(Preset.published(
+    f"mixvpr{dim}", "mixvpr", dim, "ResNet-50 (to layer3)", file,
+    "Google Drive links in the README of github.com/amaralibey/MixVPR",
+    "no licence file (all rights reserved unless the authors say otherwise)") for dim, file in MIXVPR_FILES.items()))
 
 
 class MixVPR(OfficialDescriptor):
     """MixVPR: its linear layers are tied to a 20 × 20 map, so the input is fixed at 320², bicubic."""
 
-    family: ClassVar[str] = "mixvpr"
     presets = PRESETS
     default_preset: ClassVar[str] = "mixvpr512"
     input_size: ClassVar[tuple[int, int] | None] = (320, 320)

@@ -4,13 +4,11 @@ file's mean image, full resolution."""
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
-from topobench.plugins.weights import WeightSpec, sha256_of
+from topobench.plugins.weights import sha256_of
 
 __all__ = ["build_netvlad", "load_netvlad_mat", "NetVLAD", "PRESETS"]
 
@@ -107,17 +105,16 @@ def load_netvlad_mat(model, path) -> np.ndarray:
     return mean.reshape(-1, 3).mean(0)
 
 
-PRESETS = preset_table(Preset("netvlad", "netvlad", 4096, "VGG16", WeightSpec(
-    "netvlad", "Pitts30K_struct.mat", "https://cvg-data.inf.ethz.ch/hloc/netvlad/Pitts30K_struct.mat "
-    "(Arandjelović et al.'s VGG16 NetVLAD, Pitts30k, converted by netvlad_tf_open)", "MIT")))
+PRESETS = preset_table(Preset.published(
+    "netvlad", "netvlad", 4096, "VGG16", "Pitts30K_struct.mat",
+    "https://cvg-data.inf.ethz.ch/hloc/netvlad/Pitts30K_struct.mat "
+    "(Arandjelović et al.'s VGG16 NetVLAD, Pitts30k, converted by netvlad_tf_open)", "MIT"))
 
 
 class NetVLAD(OfficialDescriptor):
     """NetVLAD on VGG16: RGB 0–255 minus the mean image (std 1), any input size."""
 
-    family: ClassVar[str] = "netvlad"
     presets = PRESETS
-    default_preset: ClassVar[str] = "netvlad"
     #: the RGB mean image's channel means (0–255); replaced by the file's ``averageImage`` on load
     rgb_mean: np.ndarray = np.array([123.68, 116.78, 103.94])
 

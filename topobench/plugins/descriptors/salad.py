@@ -9,7 +9,6 @@ from typing import ClassVar
 
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
 from topobench.plugins.descriptors.layers import build_dinov2, chain, patch_map
-from topobench.plugins.weights import WeightSpec
 
 __all__ = ["sinkhorn_log", "ot_aggregator", "build_salad", "Salad", "PRESETS"]
 
@@ -85,17 +84,15 @@ def build_salad():
     return Salad()
 
 
-PRESETS = preset_table(Preset("salad", "salad", 8448, "DINOv2 ViT-B/14", WeightSpec(
-    "salad", "dino_salad.ckpt", "https://github.com/serizba/salad/releases/download/v1.0.0/dino_salad.ckpt",
-    "GPL-3.0")))
+PRESETS = preset_table(Preset.published(
+    "salad", "salad", 8448, "DINOv2 ViT-B/14", "dino_salad.ckpt",
+    "https://github.com/serizba/salad/releases/download/v1.0.0/dino_salad.ckpt", "GPL-3.0"))
 
 
 class Salad(OfficialDescriptor):
     """SALAD at 322², bilinear (``half`` = fp16 autocast on CUDA, as its README evaluates)."""
 
-    family: ClassVar[str] = "salad"
     presets = PRESETS
-    default_preset: ClassVar[str] = "salad"
     input_size: ClassVar[tuple[int, int] | None] = (322, 322)
     interpolation: ClassVar[str] = "linear"
 
