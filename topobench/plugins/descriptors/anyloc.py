@@ -83,6 +83,9 @@ PRESETS = preset_table(Preset.published(
 
 
 class AnyLoc(OfficialDescriptor):
+    """AnyLoc: the backbone file plus the vocabulary of ``domain``, both in the fingerprint; thumbnail to a
+    longer side of 1024, then :meth:`crop`."""
+
     presets = PRESETS
     max_side: ClassVar[int | None] = 1024
 

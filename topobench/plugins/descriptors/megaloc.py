@@ -58,6 +58,8 @@ PRESETS = preset_table(Preset.published(
 
 
 class MegaLoc(OfficialDescriptor):
+    """MegaLoc at full resolution; either published file layout loads (:func:`remap_megaloc_v1`)."""
+
     presets = PRESETS
 
     @classmethod
