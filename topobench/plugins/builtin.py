@@ -21,6 +21,9 @@ def _methods(registry: Registry) -> None:
                         description="ours with the Sim(2) rotation from the references' heading offsets")
     registry.add_method("allom", "topobench.plugins.methods.allom:Allom",
                         description="baseline ALLOM: EM places + local observation models particle filter (no FF3D)")
+    registry.add_method("allom-original", "topobench.plugins.methods.allom:Allom",
+                        conf={"original": True, "n_places": 10},
+                        description="ALLOM as its authors' code runs it: one-step SE(2) means, 1e-10 ridge, K = 10")
     registry.add_method("vpr-ff3d", "topobench.plugins.methods.vpr_ff3d:VprFF3D",
                         description="baseline: top-K retrieval from the full map + FF3D + Sim(2), no filter")
 

@@ -14,6 +14,18 @@ sweep K with the same index and read the curve).
 
 Weighting (``allom.weighting``): ``fidelity`` (default) is ALLOM's shifted-log-likelihood rule — the
 published baseline as its authors run it; ``exp`` is the principled ``w ∝ w·exp(ℓ)``.
+
+Two presets (``reference/allom.md`` §1.3, §4, §6.2):
+
+* ``allom`` (default) — the corrected baseline: the place means of the EM M-step and of the local models are
+  iterated Karcher means (:func:`topobench.geometry.se2.weighted_mean` to convergence), and the conditional
+  covariance of appearance given pose carries an extra ``REG = 1e-6`` on top of the authors' 1e-10.
+* ``allom-original`` (``original=True``, ``n_places=10``) — the authors' code where it deviates from that: one
+  SE(2) mean step (``μ₀ ⊕ exp(Σ wᵢ log(μ₀⁻¹ xᵢ))``, :func:`one_step_mean`) from the previous EM mean in the
+  M-step and from the heaviest sample in the local models; ``1e-10 I`` alone on the conditional covariance;
+  K = 10 places, the authors' value in all their examples; the output window's one step from the seed with
+  the authors' circular heading mean (``allom`` takes that step too, with the arithmetic mean of the wrapped
+  heading offsets; the two differ only to second order in the heading spread).
 """
 
 from __future__ import annotations
@@ -31,9 +43,34 @@ from topobench.harness.specs import DeployableMap, Estimate, Method, MethodConte
 from topobench.localization import filter as pf
 from topobench.localization.topomap import PlaceModels, load_npz, pose_loglik, save_npz
 
-__all__ = ["Allom", "AllomMap", "em_places", "choose_n_places", "LocalModel", "fit_local_model"]
+__all__ = ["Allom", "AllomMap", "em_places", "choose_n_places", "LocalModel", "fit_local_model", "one_step_mean",
+           "REG", "AUTHORS_COND_REG"]
 
 REG = 1e-6
+#: the authors' only regulariser on the conditional covariance of appearance given pose (§4.4)
+AUTHORS_COND_REG = 1e-10
+#: iterations of an "iterated" SE(2) mean (converges in 3–5 on unimodal clusters, reference §6.2)
+KARCHER_ITER = 20
+
+
+def one_step_mean(poses: np.ndarray, weights: np.ndarray, init: np.ndarray) -> np.ndarray:
+    """ALLOM's SE(2) mean (reference §6.2), not iterated: with ``(uᵢ, φᵢ) = log(μ₀⁻¹ xᵢ)`` and normalised
+    weights, ``μ = μ₀ ⊕ exp(Σ wᵢ uᵢ, atan2(Σ wᵢ sin φᵢ, Σ wᵢ cos φᵢ))`` — the translation part the weighted
+    arithmetic mean of the tangent u, the rotation part the weighted circular (chordal) mean, as the authors'
+    ``Rotation.mean`` gives for planar rotations."""
+    p = np.asarray(poses, np.float64).reshape(-1, 3)
+    w = np.asarray(weights, np.float64).reshape(-1)
+    if len(p) == 0 or w.sum() <= 0:
+        raise ValueError("one_step_mean needs at least one pose of positive weight")
+    w = w / w.sum()
+    xi = se2.log(se2.between(np.asarray(init, np.float64), p))
+    step = np.array([w @ xi[:, 0], w @ xi[:, 1], np.arctan2(w @ np.sin(xi[:, 2]), w @ np.cos(xi[:, 2]))])
+    return se2.compose(np.asarray(init, np.float64), se2.exp(step))
+
+
+def _mean(poses: np.ndarray, weights: np.ndarray, init: np.ndarray, one_step: bool) -> np.ndarray:
+    return one_step_mean(poses, weights, init) if one_step else se2.weighted_mean(poses, weights, init=init,
+                                                                                   max_iter=KARCHER_ITER)
 
 
 def _features(poses: np.ndarray) -> np.ndarray:
@@ -72,8 +109,11 @@ def _sq_dists(desc: np.ndarray, mu: np.ndarray) -> np.ndarray:
 
 
 def em_places(poses: np.ndarray, desc: np.ndarray, k: int, rng: np.random.Generator, *, max_iter: int = 100,
-              tol: float = 10.0) -> tuple[PlaceModels, np.ndarray, list[float]]:
+              tol: float = 10.0, one_step: bool = False) -> tuple[PlaceModels, np.ndarray, list[float]]:
     """K-Means initialisation + EM on the block-diagonal pose–descriptor model (``reference/allom.md`` §1–2).
+
+    ``one_step``: the M-step's place mean is one SE(2) step from the previous mean (the authors' code, §1.3)
+    instead of the iterated Karcher mean.
 
     Returns the places, their priors and the log-likelihood trace (one value per E-step).
     """
@@ -111,7 +151,7 @@ def em_places(poses: np.ndarray, desc: np.ndarray, k: int, rng: np.random.Genera
         mu_d[alive] = W.T @ desc                              # Σ_i w_i d_i
         s2[alive] = W.T @ n2 - (mu_d[alive] ** 2).sum(1) + REG  # Σ_i w_i ‖d_i − μ‖² (= E‖d‖² − ‖μ‖²)
         for j, col in zip(np.flatnonzero(alive), W.T, strict=True):
-            mu_p[j] = se2.weighted_mean(poses, col, init=mu_p[j])
+            mu_p[j] = _mean(poses, col, mu_p[j], one_step)
             cov[j] = se2.tangent_covariance(poses, col, mu_p[j]) + REG * np.eye(3)
         pri = np.maximum(nk / len(poses), 1e-300)
     keep = (np.trace(cov, axis1=1, axis2=2) > 1e-5) & (pri > 1e-6)
@@ -123,8 +163,11 @@ class LocalModel:
     """Per-place joint linear-Gaussian model over [ξ (3); z (k)] in the place's PCA space (§4)."""
 
     def __init__(self, mu: np.ndarray, pca_mean: np.ndarray, pca_comp: np.ndarray, mu_z: np.ndarray,
-                 cov: np.ndarray) -> None:
+                 cov: np.ndarray, cond_reg: float = AUTHORS_COND_REG + REG) -> None:
+        """``cond_reg``: the ridge on the conditional covariance of z given x (after the ×1.5/×0.5 inflation);
+        the corrected default is the authors' 1e-10 plus ``REG``, ``allom-original`` the authors' 1e-10."""
         self.mu, self.pca_mean, self.pca_comp, self.mu_z, self.cov = mu, pca_mean, pca_comp, mu_z, cov
+        self.cond_reg = float(cond_reg)
         k = len(mu_z)
         spp, spz, szz = cov[:3, :3], cov[:3, 3:], cov[3:, 3:]
         spp_r = spp + REG * np.eye(3)
@@ -132,7 +175,10 @@ class LocalModel:
         self.A = spz.T @ np.linalg.inv(spp_r)                                    # z | x: mean μ_z + A ξ
         c = szz - self.A @ spz
         infl = np.eye(k) + 0.5 * np.ones((k, k))                                  # ×1.5 diagonal, ×0.5 off
-        self.cov_z_given_x = 0.5 * ((c * infl) + (c * infl).T) + 1e-10 * np.eye(k) + REG * np.eye(k)
+        if self.cond_reg == AUTHORS_COND_REG + REG:   # the corrected default, summed as it always was
+            self.cov_z_given_x = 0.5 * ((c * infl) + (c * infl).T) + AUTHORS_COND_REG * np.eye(k) + REG * np.eye(k)
+        else:
+            self.cov_z_given_x = 0.5 * ((c * infl) + (c * infl).T) + self.cond_reg * np.eye(k)
         self.L = np.linalg.cholesky(self.cov_z_given_x)
         self.L_inv = np.linalg.inv(self.L)
         self.log_norm_z = -0.5 * (k * np.log(2 * np.pi)) - np.log(np.diag(self.L)).sum()
@@ -153,8 +199,10 @@ class LocalModel:
                 f"l{j}_pca_comp": self.pca_comp.astype(np.float32), f"l{j}_mu_z": self.mu_z, f"l{j}_cov": self.cov}
 
 
-def fit_local_model(poses: np.ndarray, desc: np.ndarray, weights: np.ndarray, max_dim: int = 128) -> LocalModel:
-    """Local observation model of one place from its hard-assigned samples."""
+def fit_local_model(poses: np.ndarray, desc: np.ndarray, weights: np.ndarray, max_dim: int = 128, *,
+                    one_step: bool = False, cond_reg: float = AUTHORS_COND_REG + REG) -> LocalModel:
+    """Local observation model of one place from its hard-assigned samples (§4). ``one_step``: the place mean
+    is one SE(2) step from the heaviest sample (the authors' code) instead of the iterated mean."""
     n = len(poses)
     k = int(2 ** min(int(np.log2(max_dim)), int(np.floor(np.log2(max(n - 1, 1))))))
     k = max(1, min(k, n - 1 if n > 1 else 1))
@@ -164,11 +212,11 @@ def fit_local_model(poses: np.ndarray, desc: np.ndarray, weights: np.ndarray, ma
     comp = vt[:k]
     z = (d - mean) @ comp.T
     w = weights / weights.sum()
-    mu = se2.weighted_mean(poses, w, init=poses[int(np.argmax(w))])
+    mu = _mean(poses, w, poses[int(np.argmax(w))], one_step)
     mu_z = w @ z
     e = np.concatenate([se2.log(se2.between(mu, poses)), z - mu_z], axis=1)
     cov = (e * w[:, None]).T @ e
-    return LocalModel(mu, mean, comp, mu_z, cov)
+    return LocalModel(mu, mean, comp, mu_z, cov, cond_reg)
 
 
 class AllomMap(DeployableMap):
@@ -201,8 +249,9 @@ class AllomMap(DeployableMap):
         a = load_npz(Path(directory) / "allom.npz")
         meta = json.loads((Path(directory) / "meta.json").read_text())
         places = PlaceModels(a["mu_p"], a["cov_p"], a["mu_d"], a["sigma2_d"], a["counts"])
+        reg = float(meta.get("cond_reg", AUTHORS_COND_REG + REG))
         local = [LocalModel(a[f"l{j}_mu"], a[f"l{j}_pca_mean"].astype(np.float64),
-                            a[f"l{j}_pca_comp"].astype(np.float64), a[f"l{j}_mu_z"], a[f"l{j}_cov"])
+                            a[f"l{j}_pca_comp"].astype(np.float64), a[f"l{j}_mu_z"], a[f"l{j}_cov"], reg)
                  for j in range(meta["n_places"])]
         return cls(places, a["priors"], local, meta)
 
@@ -220,7 +269,12 @@ class Allom(Method):
     keeps_images = False
     map_type = AllomMap
     config_sections = ("allom",)
-    default_conf: dict[str, Any] = {}
+    #: ``original``: the authors' one-step means and 1e-10 ridge; ``n_places``: fixes K over ``allom.n_places``
+    default_conf: dict[str, Any] = {"original": False, "n_places": None}
+
+    def __init__(self, original: bool = False, n_places: int | None = None) -> None:
+        self.original = bool(original)
+        self.n_places = None if n_places is None else int(n_places)
 
     def build_map(self, map_sequences, map_descriptors, context: MethodContext) -> AllomMap:
         ac = context.config["allom"]
@@ -229,9 +283,12 @@ class Allom(Method):
         if len(poses) < 2:
             raise ValueError(f"allom needs at least 2 map frames to build places; the map has {len(poses)}")
         rng = context.rng
-        k = int(ac["n_places"]) or choose_n_places(poses, ac["places_min"], ac["places_max"], rng)
+        k = self.n_places or int(ac["n_places"]) or choose_n_places(poses, ac["places_min"], ac["places_max"], rng)
         k = max(1, min(k, len(poses)))
-        places, priors, trace = em_places(poses, desc, k, rng, max_iter=ac["em_max_iter"], tol=ac["em_tol"])
+        one = self.original
+        reg = AUTHORS_COND_REG if one else AUTHORS_COND_REG + REG
+        places, priors, trace = em_places(poses, desc, k, rng, max_iter=ac["em_max_iter"], tol=ac["em_tol"],
+                                          one_step=one)
         # hard assignment by the joint likelihood (no priors), weights = that likelihood
         ll = _joint_loglik(poses, _sq_dists(desc, places.mu_d), places)
         lab = np.argmax(ll, axis=1)
@@ -244,9 +301,12 @@ class Allom(Method):
         for j in keep:
             m = lab == j
             w = np.exp(best[m] - best[m].max())
-            local.append(fit_local_model(poses[m], desc[m], w, ac["pca_max_dim"]))
-        return AllomMap(places, priors, local, {"n_places_requested": k, "em_iterations": len(trace),
-                                                "em_loglik": trace[-1] if trace else None})
+            local.append(fit_local_model(poses[m], desc[m], w, ac["pca_max_dim"], one_step=one, cond_reg=reg))
+        meta: dict[str, Any] = {"n_places_requested": k, "em_iterations": len(trace),
+                                "em_loglik": trace[-1] if trace else None}
+        if one:
+            meta.update(original=True, cond_reg=reg)
+        return AllomMap(places, priors, local, meta)
 
     def localize(self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame],
                  context: MethodContext) -> Iterator[Estimate]:
@@ -302,7 +362,7 @@ class Allom(Method):
                         w = w / w.sum() if w.sum() > 0 else np.full(n_p, 1.0 / n_p)
                     else:
                         w = pf.update_weights(w, ell)
-                est = self._output(x, w, est, ac["window"])
+                est = self._output(x, w, est, ac["window"], one_step_mean if self.original else None)
                 place = int(np.argmax(np.bincount(r, weights=w, minlength=M)))
                 n_eff = pf.effective_sample_size(w)
                 resampled = n_eff < 0.5 * n_p
@@ -313,10 +373,13 @@ class Allom(Method):
             yield Estimate(q.index, est.copy(), diag)
 
     @staticmethod
-    def _output(x: np.ndarray, w: np.ndarray, prev: np.ndarray | None, window: float) -> np.ndarray:
+    def _output(x: np.ndarray, w: np.ndarray, prev: np.ndarray | None, window: float,
+                mean: Any = None) -> np.ndarray:
         """ALLOM's window rule: the window of radius ``window`` (metres + radians) around the previous estimate;
         if it holds < ½ of the weight, the heaviest of the windows around the heaviest particles (stopping at
-        the first that holds ≥ ½). Output: one weighted SE(2) mean step from the seed."""
+        the first that holds ≥ ½). Output: one weighted SE(2) mean step from the seed — ``mean`` (the authors'
+        :func:`one_step_mean`, circular heading mean) for ``allom-original``; ``allom`` keeps its Gauss–Newton
+        step (arithmetic mean of the wrapped heading offsets)."""
         seed = x[int(np.argmax(w))] if prev is None else prev
         inside = se2.distance(x, seed) < window
         if w[inside].sum() < 0.5:
@@ -327,4 +390,6 @@ class Allom(Method):
             pick = enough[0] if len(enough) else int(np.argmax(mass))
             if mass[pick] > w[inside].sum():
                 seed, inside = x[top[pick]], masks[pick]
+        if mean is not None:
+            return mean(x[inside], w[inside], seed)
         return se2.weighted_mean(x[inside], w[inside], init=seed, max_iter=1)
