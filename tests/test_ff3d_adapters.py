@@ -121,10 +121,15 @@ def test_validation_refuses_invalid_poses():
     out = C.validate_c2w(T, min_views=2)
     assert np.isfinite(out[:2]).all() and np.isnan(out[2:]).all()
     ident = np.tile(np.eye(4), (4, 1, 1))
-    ident[1:, 0, 3] = [1.0, 2.0, 0.0]                  # view 3 is exactly the identity: Fast3R's failed PnP
+    ident[:, 0, 3] = [1e-3, 1.0, 2.0, 0.0]             # view 3 is exactly the identity: Fast3R's failed PnP
     ident[3] = np.eye(4)
     assert np.isnan(C.validate_c2w(ident, identity_is_failure=True)[3]).all()
     assert np.isfinite(C.validate_c2w(ident)[3]).all()
+    # Fast3R estimates view 0 by PnP too: an exact identity there is a failed query, not the reference frame
+    ident[0] = np.eye(4)
+    with pytest.raises(FF3DFailure, match="query"):
+        C.validate_c2w(ident, identity_is_failure=True)
+    assert np.isfinite(C.validate_c2w(ident)[0]).all()
     q = T.copy()
     q[0, 0, 0] = np.inf
     with pytest.raises(FF3DFailure, match="query"):
@@ -497,6 +502,16 @@ def test_mapanything_adapter_reads_per_view_c2w(monkeypatch, tmp_path):
     assert seen["n"] == 5 and seen["norm"] == ["dinov2"] and seen["use_amp"] is False and seen["amp_dtype"] == "fp32"
 
 
+def _fast3r_inference(views, model, device, dtype, verbose=True, profiling=False):
+    """Upstream's contract (fast3r/dust3r/inference_multiview.py at 33104d4): ``device.type`` is read, only the
+    string "32" disables autocast, the dict comes back alone unless ``profiling``, and the forward may print
+    each view's dataset/label/instance."""
+    assert device.type == "cpu" and dtype == "32", (device, dtype)
+    assert all({"dataset", "label", "instance"} <= set(v) for v in views)
+    out = {"preds": views}
+    return (out, {}) if profiling else out
+
+
 def test_fast3r_identity_marker_is_a_failed_view(monkeypatch, tmp_path):
     from topobench.plugins.ff3d import hub
 
@@ -519,14 +534,13 @@ def test_fast3r_identity_marker_is_a_failed_view(monkeypatch, tmp_path):
     def load_images(paths, size, verbose):
         calls["files"] = [Path(p).name for p in paths]
         assert all(Path(p).exists() for p in paths)
-        return paths
+        return [{"img": None, "idx": i, "instance": str(i)} for i in range(len(paths))]   # upstream's keys
 
     from pathlib import Path
 
     _stand_in(monkeypatch, {"fast3r.models.fast3r": {"Fast3R": Cls},
                             "fast3r.models.multiview_dust3r_module": {"MultiViewDUSt3RLitModule": Module},
-                            "fast3r.dust3r.inference_multiview": {"inference": lambda v, m, d, dtype, verbose:
-                                                                  ({"preds": v}, None)},
+                            "fast3r.dust3r.inference_multiview": {"inference": _fast3r_inference},
                             "fast3r.dust3r.utils.image": {"load_images": load_images}})
     out = hub.create("fast3r", weights=_weights_dir(tmp_path), device="cpu").infer(
         [np.zeros((240, 320, 3), np.uint8)] * 5)
@@ -796,10 +810,10 @@ def _oracle_modules(preset, c2w_model):
         "pi3": {"pi3.models.pi3": {"Pi3": Net}}, "pi3x": {"pi3.models.pi3x": {"Pi3X": Net}},
         "mapanything": {"mapanything.models": {"MapAnything": Net},
                         "mapanything.utils.image": {"preprocess_inputs": lambda views: views}},
-        "fast3r": {"fast3r.models.fast3r": {"Fast3R": Net}, "fast3r.dust3r.utils.image": loader,
+        "fast3r": {"fast3r.models.fast3r": {"Fast3R": Net}, "fast3r.dust3r.utils.image": {
+                   "load_images": lambda paths, size, verbose: [{"instance": str(i)} for i in range(len(paths))]},
                    "fast3r.models.multiview_dust3r_module": {"MultiViewDUSt3RLitModule": module},
-                   "fast3r.dust3r.inference_multiview": {"inference": lambda v, m, d, dtype, verbose: ({"preds": v},
-                                                                                                      None)}},
+                   "fast3r.dust3r.inference_multiview": {"inference": _fast3r_inference}},
         "dust3r": {"dust3r.model": {"AsymmetricCroCo3DStereo": Net}, "dust3r.utils.image": loader,
                    "dust3r.image_pairs": {"make_pairs": lambda views, **kw: views},
                    "dust3r.inference": {"inference": lambda pairs, model, device, batch_size, verbose: pairs},

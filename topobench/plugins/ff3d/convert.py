@@ -89,8 +89,9 @@ def validate_c2w(c2w: NDArray, *, min_views: int = 3, identity_is_failure: bool 
                  model: str = "ff3d") -> NDArray[np.float64]:
     """Camera-to-world poses with invalid views set to NaN; raise :class:`FF3DFailure` when the query (view 0)
     is invalid or fewer than ``min_views`` views remain. Invalid: non-finite, a rotation that is not
-    orthonormal with det +1 (within ``atol``), and — with ``identity_is_failure`` — a non-query view returned
-    as the exact identity (Fast3R's marker for a failed PnP)."""
+    orthonormal with det +1 (within ``atol``), and — with ``identity_is_failure`` — any view returned as the
+    exact identity (Fast3R's marker for a failed PnP; its view 0 is PnP-estimated too, so an exact identity
+    there is a failed query, not the reference frame)."""
     T = homogeneous(c2w).copy()
     R = T[:, :3, :3]
     finite = np.all(np.isfinite(T.reshape(len(T), -1)), axis=1)
@@ -99,11 +100,10 @@ def validate_c2w(c2w: NDArray, *, min_views: int = 3, identity_is_failure: bool 
         proper = np.abs(np.linalg.det(np.nan_to_num(R)) - 1.0) < atol
     ok = finite & ortho & proper
     if identity_is_failure:
-        ident = np.all(T == np.eye(4), axis=(1, 2))
-        ident[0] = False
-        ok &= ~ident
+        ok &= ~np.all(T == np.eye(4), axis=(1, 2))
     if not ok[0]:
-        raise FF3DFailure(f"{model}: the query's pose is invalid (non-finite or not a rotation)")
+        raise FF3DFailure(f"{model}: the query's pose is invalid (non-finite, not a rotation"
+                          + (", or the exact identity of a failed PnP)" if identity_is_failure else ")"))
     if ok.sum() < min_views:
         raise FF3DFailure(f"{model}: only {int(ok.sum())} of {len(T)} views have a valid pose (need {min_views})")
     T[~ok] = np.nan

@@ -51,23 +51,46 @@ __all__ = ["HUB_PRESETS", "HubFF3D", "VGGTAdapter", "Pi3Adapter", "MapAnythingAd
            "hub_weight_spec"]
 
 log = logging.getLogger(__name__)
-_ZIPMAP_INSTALL = ("git clone https://github.com/TooCoolLa/ZipMap && pip install --no-deps -e ZipMap (the code is "
-                   "in this fork; its pyproject pins torch==2.6.0 and a demo stack, so install what its imports "
-                   "report missing by hand)")
+#: the upstream commit each family was verified against (README "Verified against upstream";
+#: scripts/verify_upstream/); the install hints check out exactly these
+UPSTREAM_COMMITS: dict[str, tuple[str, str]] = {
+    "vggt": ("facebookresearch/vggt", "44b3afbd1869d8bde4894dd8ea1e293112dd5eba"),
+    "pi3": ("yyfz/Pi3", "9fa3ddb3f8d53041f8b2738df404f62223bbaa7b"),
+    "mapanything": ("facebookresearch/map-anything", "f7ebafb4d8349776705aaa686cf928988d1bd7f4"),
+    "fast3r": ("facebookresearch/fast3r", "33104d4b5b8df43795ecded236194958bbdac572"),
+    "dust3r": ("naver/dust3r", "4c24a6ebf04809f2cfe59915e51779c8984aaa40"),   # croco submodule d7de070
+    "zipmap": ("TooCoolLa/ZipMap", "774349a43417a5e7421639fc7e0f4f78e367fe77"),
+}
+
+
+def _pip_git(family: str) -> str:
+    repo, commit = UPSTREAM_COMMITS[family]
+    return f"pip install git+https://github.com/{repo}@{commit}"
+
+
+def _clone(family: str, then: str) -> str:
+    repo, commit = UPSTREAM_COMMITS[family]
+    name = repo.split("/")[1]
+    return (f"git clone https://github.com/{repo} && git -C {name} checkout {commit} && "
+            + then.replace("{dir}", name))
+
+
+_ZIPMAP_INSTALL = _clone("zipmap", "pip install --no-deps -e {dir} (the code is in this fork; its pyproject pins "
+                                   "torch==2.6.0 and a demo stack, so install what its imports report missing by hand)")
 
 #: preset → (adapter class name, Hugging Face repository, licence, install command)
 HUB_PRESETS: dict[str, tuple[str, str, str, str]] = {
     "vggt": ("VGGTAdapter", "facebook/VGGT-1B", "non-commercial (VGGT-1B-Commercial: gated)",
-             "pip install git+https://github.com/facebookresearch/vggt"),
-    "pi3": ("Pi3Adapter", "yyfz233/Pi3", "CC BY-NC 4.0", "pip install git+https://github.com/yyfz/Pi3.git"),
-    "pi3x": ("Pi3Adapter", "yyfz233/Pi3X", "CC BY-NC 4.0", "pip install git+https://github.com/yyfz/Pi3.git"),
+             _pip_git("vggt")),
+    "pi3": ("Pi3Adapter", "yyfz233/Pi3", "CC BY-NC 4.0", _pip_git("pi3")),
+    "pi3x": ("Pi3Adapter", "yyfz233/Pi3X", "CC BY-NC 4.0", _pip_git("pi3")),
     "mapanything": ("MapAnythingAdapter", "facebook/map-anything", "CC BY-NC 4.0 (map-anything-apache: Apache-2.0)",
-                    "git clone https://github.com/facebookresearch/map-anything && pip install -e map-anything"),
+                    _clone("mapanything", "pip install -e {dir}; offline: TORCH_HOME with "
+                           "hub/facebookresearch_dinov2_main (see MapAnythingAdapter)")),
     "fast3r": ("Fast3RAdapter", "jedyang97/Fast3R_ViT_Large_512", "FAIR NC Research License",
-               "git clone https://github.com/facebookresearch/fast3r && pip install -e fast3r (editable: its "
-               "setup.py lists only the top-level package)"),
+               _clone("fast3r", "pip install -e {dir} (editable: its setup.py lists only the top-level package)")),
     "dust3r": ("DUSt3RAdapter", "naver/DUSt3R_ViTLarge_BaseDecoder_512_dpt", "CC BY-NC-SA 4.0",
-               "git clone --recursive https://github.com/naver/dust3r and put it on PYTHONPATH"),
+               _clone("dust3r", "git -C {dir} submodule update --init (croco) and put {dir} on PYTHONPATH")),
     "zipmap": ("ZipMapAdapter", "coast01/ZipMap", "licence not stated (code Apache-2.0)", _ZIPMAP_INSTALL),
     "zipmap-ref": ("ZipMapAdapter", "coast01/ZipMap", "licence not stated (code Apache-2.0)", _ZIPMAP_INSTALL),
 }
@@ -115,6 +138,31 @@ def vggt_size(width: int, height: int, target: int = 518) -> tuple[int, int, int
     return target, max(14, h), min(max(14, h), target)
 
 
+def dust3r_size(width: int, height: int, size: int = 512) -> tuple[int, int]:
+    """DUSt3R's and Fast3R's ``load_images(size=512)``: the long side scaled to ``size``, then centre-cropped to
+    multiples of 16 (``2·((2·c)//16)·8`` per side, c the integer centre). Returns (W, H)."""
+    s = size / max(width, height)
+    w, h = round(width * s), round(height * s)
+    return ((2 * (w // 2)) // 16) * 16, ((2 * (h // 2)) // 16) * 16
+
+
+#: MapAnything's ``preprocess_inputs`` ("fixed_mapping", resolution set 518): aspect ratio → (W, H) buckets
+MAPANYTHING_518: dict[float, tuple[int, int]] = {
+    1.000: (518, 518), 1.321: (518, 392), 1.542: (518, 336), 1.762: (518, 294), 2.056: (518, 252),
+    3.083: (518, 168), 0.757: (392, 518), 0.649: (336, 518), 0.567: (294, 518), 0.486: (252, 518)}
+
+
+def mapanything_size(width: int, height: int) -> tuple[int, int]:
+    """The 518-set bucket whose aspect ratio is nearest ``width / height`` (MapAnything's default resize)."""
+    return MAPANYTHING_518[min(MAPANYTHING_518, key=lambda a: abs(a - width / height))]
+
+
+#: the aspect every dataset adapter's camera has (4:3; e.g. the synthetic world's 320 × 240): each family's
+#: ``input_size`` is its own sizing rule applied to it, so the images ``ours`` stores at that size pass the
+#: adapter's preprocessing unchanged (a fixed point of the rule)
+REFERENCE_IMAGE = (640, 480)
+
+
 def pi3_size(width: int, height: int, pixel_limit: int = 255_000) -> tuple[int, int]:
     """π³'s loader: the first image's aspect ratio under ``pixel_limit`` pixels, both sides multiples of 14
     (the largest such grid, shrinking the side that overshoots the aspect ratio)."""
@@ -127,6 +175,14 @@ def pi3_size(width: int, height: int, pixel_limit: int = 255_000) -> tuple[int, 
         else:
             m -= 1
     return max(1, k) * 14, max(1, m) * 14
+
+
+def pil_resize(image: np.ndarray, size: tuple[int, int], resample: str = "bicubic") -> np.ndarray:
+    """uint8 RGB resized to ``size`` (W, H) with PIL (``"bicubic"`` or ``"lanczos"``), as the upstream loaders."""
+    from PIL import Image
+
+    filt = {"bicubic": Image.Resampling.BICUBIC, "lanczos": Image.Resampling.LANCZOS}[resample]
+    return np.asarray(Image.fromarray(np.ascontiguousarray(image)).resize(tuple(int(v) for v in size), filt))
 
 
 class HubFF3D(TorchDevice, FF3DModel):
@@ -246,13 +302,14 @@ class HubFF3D(TorchDevice, FF3DModel):
         return {"name": self.preset, "input_size": list(self.input_size), "weights_sha256": self._sha, "code": 1}
 
     @staticmethod
-    def _tensor01(images: list[np.ndarray], size: tuple[int, int], interp: int | None = None):
-        """uint8 RGB → (N, 3, H, W) float in [0, 1] at ``size`` (W, H)."""
-        import cv2
+    def _tensor01(images: list[np.ndarray], size: tuple[int, int], resample: str = "bicubic"):
+        """uint8 RGB → (N, 3, H, W) float in [0, 1] at ``size`` (W, H), resampled with PIL's ``resample`` filter
+        ("bicubic": VGGT's and ZipMap's loaders; "lanczos": π³'s) — the upstream loaders' own resampler: cv2's
+        cubic / Lanczos-4 do not low-pass when downscaling and differed from them by up to tens of grey levels
+        on edges (scripts/verify_upstream/resampling.py)."""
         import torch
 
-        arr = [im if (im.shape[1], im.shape[0]) == size else
-               cv2.resize(im, size, interpolation=interp if interp is not None else cv2.INTER_CUBIC) for im in images]
+        arr = [im if (im.shape[1], im.shape[0]) == size else pil_resize(im, size, resample) for im in images]
         return torch.from_numpy(np.stack(arr)).permute(0, 3, 1, 2).float() / 255.0
 
 
@@ -264,7 +321,7 @@ class VGGTAdapter(HubFF3D):
     loaded strictly into ``VGGT()``."""
 
     native = "w2c"
-    input_size = (518, 392)
+    input_size = (vggt_size(*REFERENCE_IMAGE)[0], vggt_size(*REFERENCE_IMAGE)[2])   # (518, 392)
     network = "VGGT"
     imports = {"VGGT": "vggt.models.vggt:VGGT", "decode": "vggt.utils.pose_enc:pose_encoding_to_extri_intri"}
 
@@ -300,7 +357,7 @@ class Pi3Adapter(HubFF3D):
     under 255,000 pixels; ``camera_poses`` (B, N, 4, 4) **c2w**, no reference view (re-anchored); π³-X's
     translations are already scaled by its metric factor."""
 
-    input_size = (588, 434)
+    input_size = pi3_size(*REFERENCE_IMAGE)   # (574, 434); was (588, 434), which π³ resized again to (588, 420)
 
     @property
     def imports(self) -> dict[str, str]:  # type: ignore[override]
@@ -313,24 +370,54 @@ class Pi3Adapter(HubFF3D):
         return model
 
     def predict(self, mods, model, images):
-        import cv2
-
         h, w = images[0].shape[:2]
-        x = self._tensor01(images, pi3_size(w, h), cv2.INTER_LANCZOS4).to(self.device)[None]
+        x = self._tensor01(images, pi3_size(w, h), "lanczos").to(self.device)[None]
         return model(x)["camera_poses"][0].float().cpu().numpy()
 
 
 class MapAnythingAdapter(HubFF3D):
     """MapAnything (facebook/map-anything): a list of views (``img`` H × W × 3 in [0, 255],
     ``data_norm_type`` dinov2) through the package's ``preprocess_inputs`` (518 aspect buckets), ``infer``
-    with AMP; per view ``camera_poses`` (B, 4, 4) **c2w**, frame of view 0, metric."""
+    with AMP; per view ``camera_poses`` (B, 4, 4) **c2w**, frame of view 0, metric.
 
-    input_size = (518, 392)
+    **Offline construction.** MapAnything's image encoder is uniception's DINOv2, which always builds its ViT
+    with ``torch.hub.load("facebookresearch/dinov2", …)`` and, unless its ``torch_hub_pretrained`` is false,
+    downloads the ViT weights too. Both the published-weights load and ``random_init`` pass
+    ``torch_hub_pretrained=false`` in ``encoder_config`` (the checkpoint, or the random init, replaces those
+    weights anyway), so no weights are downloaded. The hub *code* must be present: a machine without network
+    needs, beforehand, ``$TORCH_HOME/hub/facebookresearch_dinov2_main/`` holding a checkout of
+    facebookresearch/dinov2 (its ``hubconf.py`` at the top; verified with b8931f7), and ``TORCH_HOME`` set —
+    torch.hub then loads it from that folder after its GitHub check fails. Without it construction fails
+    with torch.hub's network error. ``random_init`` needs ``--set ff3d.config=FILE.json`` (the Hugging Face
+    folder's ``config.json``, or the package's hydra ``model=mapanything`` composition)."""
+
+    input_size = mapanything_size(*REFERENCE_IMAGE)   # (518, 392)
     network = "MapAnything"
     imports = {"MapAnything": "mapanything.models:MapAnything", "prep": "mapanything.utils.image:preprocess_inputs"}
 
+    @staticmethod
+    def offline_encoder(conf: dict[str, Any]) -> dict[str, Any]:
+        """``encoder_config`` with ``torch_hub_pretrained`` off (uniception's DINOv2 downloads its weights
+        otherwise); other encoders are left as they are."""
+        enc = dict(conf.get("encoder_config") or {})
+        if enc.get("uses_torch_hub") or enc.get("encoder_str") == "dinov2":
+            enc["torch_hub_pretrained"] = False
+        return enc
+
+    def network_config(self) -> dict[str, Any]:
+        conf = super().network_config()
+        if "encoder_config" in conf:
+            conf["encoder_config"] = self.offline_encoder(conf)
+        return conf
+
     def load(self, mods, folder):
-        return mods["MapAnything"].from_pretrained(str(folder)).eval().to(self.device)
+        cfg_path = Path(folder) / "config.json"
+        kwargs: dict[str, Any] = {}
+        if cfg_path.is_file():
+            conf = json.loads(cfg_path.read_text())
+            if "encoder_config" in conf:   # from_pretrained's keyword arguments override the folder's config
+                kwargs["encoder_config"] = self.offline_encoder(conf)
+        return mods["MapAnything"].from_pretrained(str(folder), **kwargs).eval().to(self.device)
 
     def predict(self, mods, model, images):
         import torch
@@ -363,7 +450,7 @@ class Fast3RAdapter(HubFF3D):
     A failed PnP comes back as the exact identity: that view is invalid."""
 
     identity_is_failure = True
-    input_size = (512, 384)
+    input_size = dust3r_size(*REFERENCE_IMAGE)   # (512, 384)
     network = "Fast3R"
     imports = {"Fast3R": "fast3r.models.fast3r:Fast3R",
                "Module": "fast3r.models.multiview_dust3r_module:MultiViewDUSt3RLitModule",
@@ -380,13 +467,30 @@ class Fast3RAdapter(HubFF3D):
         mods["Module"].load_for_inference(model)
         return model.eval()
 
+    def autocast(self):
+        return contextlib.nullcontext()   # upstream's inference opens its own autocast from ``precision``
+
+    def precision(self):
+        """Upstream's ``inference(..., dtype)`` is a Lightning precision: only the string ``"32"`` disables its
+        autocast (``torch.float32`` leaves it on at the device's default dtype, which fails in
+        ``ManyAR_PatchEmbed``); bf16/fp16 map to "bf16-mixed" / "16-mixed"."""
+        return {"float32": "32", "bfloat16": "bf16-mixed", "float16": "16-mixed"}[self.dtype]
+
     def predict(self, mods, model, images):
         import torch
 
         with tempfile.TemporaryDirectory() as tmp:
             views = mods["load_images"](_write_pngs(images, Path(tmp)), size=512, verbose=False)
-        dtype = getattr(torch, self.dtype)
-        out, _ = mods["inference"](views, model, self.device, dtype=dtype, verbose=False)
+        for i, v in enumerate(views):
+            # Fast3R's forward prints view_name(view) (dataset/label/instance) when encoding takes over 20 s
+            v.setdefault("dataset", "topobench")
+            v.setdefault("label", "query" if i == 0 else "reference")
+            v.setdefault("instance", str(i))
+        # upstream reads device.type; without profiling=True it returns the output dict alone
+        out = mods["inference"](views, model, torch.device(self.device), dtype=self.precision(), verbose=False,
+                                profiling=False)
+        if isinstance(out, tuple):
+            out = out[0]
         poses, _ = mods["Module"].estimate_camera_poses(out["preds"], niter_PnP=100,
                                                         focal_length_estimation_method="first_view_from_global_head")
         return np.stack([np.asarray(p, np.float64) for p in poses[0]])
@@ -398,7 +502,7 @@ class DUSt3RAdapter(HubFF3D):
     MST init, 300 iterations, cosine schedule, lr 0.01); ``get_im_poses()`` (N, 4, 4) **c2w** in an arbitrary
     frame and scale (re-anchored). The optimisation runs in fp32."""
 
-    input_size = (512, 384)
+    input_size = dust3r_size(*REFERENCE_IMAGE)   # (512, 384)
     inference_mode = False
     network = "Model"
     imports = {"Model": "dust3r.model:AsymmetricCroCo3DStereo", "load_images": "dust3r.utils.image:load_images",

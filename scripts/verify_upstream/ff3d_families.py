@@ -1,0 +1,323 @@
+"""Run each GitHub-only FF3D family through OUR adapter (topobench/plugins/ff3d/hub.py) against its REAL package,
+and compare the adapter's reading of the outputs with what the package's own demo / inference code does.
+
+Run it in a scratch environment that has the upstream packages (see README "Verified against upstream"):
+
+    nice -n 10 python scripts/verify_upstream/ff3d_families.py vggt pi3 ... [--json out.json]
+
+Random initialisation (``ff3d.random_init=true``) on CPU, three small rendered 4:3 views of a textured scene.
+One forward pass per family: a forward hook records the tensor the adapter fed the network and what the network
+returned; the script then (a) builds the input with the package's own loader from the same images (written as
+PNG files, as the demos read them) and compares the pixels, and (b) applies the package's own post-processing to
+the recorded output (pose decode, world frame, the demo's first-view alignment) and compares the poses with the
+adapter's. The network itself is the package's, so equal inputs give equal outputs. Families whose adapter calls
+the package end to end (Fast3R, DUSt3R, MapAnything's ``infer``) are compared on the package's own post-processing
+of the recorded predictions.
+
+Nothing here is upstream code: it calls the packages' public functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+CONFIGS = HERE / "configs"
+
+
+def views(n: int = 3, w: int = 320, h: int = 240, seed: int = 0) -> list[np.ndarray]:
+    """``n`` 4:3 renderings of one textured plane seen from a camera that slides and yaws (a homography per
+    view): enough structure for PnP and pairwise matching, no dataset needed."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    tex = (rng.random((60, 80, 3)) * 255).astype(np.uint8)
+    tex = cv2.resize(tex, (800, 600), interpolation=cv2.INTER_NEAREST)
+    tex = cv2.GaussianBlur(tex, (0, 0), 2.0)
+    for _ in range(40):
+        c = tuple(int(v) for v in rng.integers(0, 255, 3))
+        cv2.circle(tex, tuple(int(v) for v in rng.integers(0, [800, 600])), int(rng.integers(8, 40)), c, -1)
+    K = np.array([[250.0, 0, w / 2], [0, 250.0, h / 2], [0, 0, 1]])
+    out = []
+    for i in range(n):
+        yaw, tx = np.deg2rad(4.0 * i), 0.15 * i
+        R = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
+        t = np.array([-tx, 0.0, 0.0])
+        # plane z = 2 in the first camera, texture coordinates (u, v) ↦ X = ((u − 400)/200, (v − 300)/200, 2)
+        A = np.array([[1 / 200, 0, -2.0], [0, 1 / 200, -1.5], [0, 0, 2.0]])   # (u, v, 1) ↦ X
+        Hm = K @ (R @ A + np.outer(t, [0, 0, 1]))
+        out.append(cv2.warpPerspective(tex, Hm, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
+    return [cv2.cvtColor(im, cv2.COLOR_BGR2RGB) for im in out]
+
+
+def write_pngs(images: list[np.ndarray], d: Path) -> list[str]:
+    from PIL import Image
+
+    paths = []
+    for i, im in enumerate(images):
+        p = d / f"{i:04d}.png"
+        Image.fromarray(im).save(p)
+        paths.append(str(p))
+    return paths
+
+
+def se3_inv(T: np.ndarray) -> np.ndarray:
+    T = np.asarray(T, np.float64)
+    out = np.tile(np.eye(4), (len(T), 1, 1))
+    R = T[:, :3, :3]
+    out[:, :3, :3] = np.transpose(R, (0, 2, 1))
+    out[:, :3, 3] = -np.einsum("nji,nj->ni", R, T[:, :3, 3])
+    return out
+
+
+def hom(P: np.ndarray) -> np.ndarray:
+    P = np.asarray(P, np.float64)
+    out = np.tile(np.eye(4), (len(P), 1, 1))
+    out[:, :3, :4] = P[:, :3, :4]
+    return out
+
+
+def pose_gap(A: np.ndarray, B: np.ndarray) -> dict[str, float]:
+    """Largest rotation angle [deg] and translation difference (relative to the largest translation) between
+    two sets of c2w poses, and the same against the *inverted* convention (a w2c/c2w mix-up shows there)."""
+    def gaps(X, Y):
+        dR = np.einsum("nji,njk->nik", X[:, :3, :3], Y[:, :3, :3])
+        ang = np.degrees(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        scale = max(np.abs(Y[:, :3, 3]).max(), 1e-9)
+        return float(ang.max()), float(np.abs(X[:, :3, 3] - Y[:, :3, 3]).max() / scale)
+
+    a, t = gaps(A, B)
+    ai, ti = gaps(A, anchor(se3_inv(B)))
+    return {"rot_deg": a, "trans_rel": t, "rot_deg_if_inverted": ai, "trans_rel_if_inverted": ti}
+
+
+def anchor(c2w: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,njk->nik", se3_inv(c2w[:1])[0], c2w)
+
+
+class Recorder:
+    def __init__(self, module):
+        self.calls: list[tuple[Any, Any, Any]] = []
+        self.h = module.register_forward_hook(self.hook, with_kwargs=True)
+
+    def hook(self, mod, args, kwargs, out):
+        self.calls.append((args, kwargs, out))
+
+    def close(self):
+        self.h.remove()
+
+
+def make(preset: str, **conf):
+    from topobench.plugins.ff3d.hub import create
+
+    return create(preset, device="cpu", random_init=True, min_views=2, **conf)
+
+
+def pixels(a, b) -> float:
+    """Largest absolute difference in grey levels (0–255) of two [0, 1] image tensors."""
+    import torch
+
+    a, b = torch.as_tensor(a).float(), torch.as_tensor(b).float()
+    if a.shape != b.shape:
+        return float("inf")
+    return float((a - b).abs().max() * 255)
+
+
+# ------------------------------------------------------------------------------------------------- families
+def _vggt_compare(ad, rec, T, imgs, loader, decode, cf_inv, dt, torch):
+    (x_ours,), _, pred = rec.calls[-1][0], None, rec.calls[-1][2]
+    with tempfile.TemporaryDirectory() as tmp:
+        x_up = loader(write_pngs(imgs, Path(tmp)))
+    extri, _ = decode(pred["pose_enc"], x_up.shape[-2:])
+    E = hom(extri[0].float().numpy())
+    aligned = E @ cf_inv(E[0:1])[0]                      # the ZipMap demo's align_first_view (w2c, first = I)
+    up_c2w = se3_inv(aligned)
+    return {"input_shape_ours": list(x_ours.shape), "input_shape_upstream": list(x_up[None].shape),
+            "max_pixel_diff": pixels(x_ours[0], x_up), **pose_gap(T, up_c2w), "forward_s": round(dt, 1)}
+
+
+def check_vggt(preset: str, imgs) -> dict[str, Any]:
+    import torch
+    from vggt.utils.geometry import closed_form_inverse_se3
+    from vggt.utils.load_fn import load_and_preprocess_images
+    from vggt.utils.pose_enc import pose_encoding_to_extri_intri
+
+    ad = make(preset)
+    rec = Recorder(ad.model())
+    t0 = time.time()
+    out = ad.infer(imgs)
+    dt = time.time() - t0
+    rec.close()
+    return _vggt_compare(ad, rec, out.poses, imgs, load_and_preprocess_images, pose_encoding_to_extri_intri,
+                         closed_form_inverse_se3, dt, torch)
+
+
+def check_zipmap(preset: str, imgs) -> dict[str, Any]:
+    import torch
+    from zipmap.utils.load_fn import load_and_preprocess_images
+    from zipmap.utils.pose_enc import pose_encoding_to_extri_intri
+
+    try:
+        from zipmap.utils.geometry import closed_form_inverse_se3
+    except ImportError:
+        from vggt.utils.geometry import closed_form_inverse_se3
+    ad = make(preset)
+    rec = Recorder(ad.model())
+    t0 = time.time()
+    out = ad.infer(imgs)
+    dt = time.time() - t0
+    rec.close()
+    return _vggt_compare(ad, rec, out.poses, imgs, load_and_preprocess_images, pose_encoding_to_extri_intri,
+                         closed_form_inverse_se3, dt, torch)
+
+
+def check_pi3(preset: str, imgs) -> dict[str, Any]:
+    """π³ / π³-X: the package's load_images_as_tensor (PIXEL_LIMIT 255,000, PIL LANCZOS) on a folder;
+    ``camera_poses`` c2w, re-anchored on view 0 (π³ has no reference view)."""
+    from pi3.utils.basic import load_images_as_tensor
+
+    ad = make(preset)
+    rec = Recorder(ad.model())
+    t0 = time.time()
+    out = ad.infer(imgs)
+    dt = time.time() - t0
+    rec.close()
+    (x_ours,), _, pred = rec.calls[-1]
+    with tempfile.TemporaryDirectory() as tmp:
+        write_pngs(imgs, Path(tmp))
+        x_up = load_images_as_tensor(tmp, verbose=False)
+    P = pred["camera_poses"][0].float().numpy()
+    # the adapter's input_size is a fixed point of π³'s rule: an image stored at it is not resized again
+    from topobench.plugins.ff3d.hub import pi3_size
+
+    fixed = pi3_size(*ad.input_size) == tuple(ad.input_size)
+    return {"input_shape_ours": list(x_ours.shape), "input_shape_upstream": list(x_up[None].shape),
+            "max_pixel_diff": pixels(x_ours[0], x_up), **pose_gap(out.poses, anchor(hom(P))),
+            "input_size": list(ad.input_size), "input_size_is_fixed_point": fixed, "forward_s": round(dt, 1)}
+
+
+def check_mapanything(preset: str, imgs) -> dict[str, Any]:
+    """MapAnything: built from the package's hydra ``model=mapanything`` composition, shrunk (see
+    configs/mapanything_small.py), offline (torch_hub_pretrained=false, TORCH_HOME hub code). The README's
+    ``load_images`` on files against the adapter's ``preprocess_inputs`` on arrays; ``infer``'s per-view
+    ``camera_poses`` (c2w, view 0's frame)."""
+    from mapanything.utils.image import load_images
+
+    cfg = CONFIGS / "mapanything_small.json"
+    ad = make(preset, config=str(cfg))
+    model = ad.model()
+    rec = Recorder(model)
+    got: list[Any] = []
+    infer = model.infer
+
+    def recording_infer(*a, **k):
+        got.append(infer(*a, **k))
+        return got[-1]
+
+    model.infer = recording_infer
+    t0 = time.time()
+    out = ad.infer(imgs)
+    dt = time.time() - t0
+    rec.close()
+    del model.infer
+    views_ours = rec.calls[-1][0][0]
+    with tempfile.TemporaryDirectory() as tmp:
+        views_up = load_images(write_pngs(imgs, Path(tmp)))
+    diff = max(pixels(a["img"], b["img"]) for a, b in zip(views_ours, views_up, strict=True))
+    P = np.stack([np.asarray(p["camera_poses"][0].float()) for p in got[-1]])
+    enc = getattr(model, "encoder_config", {}) or {}
+    return {"input_shape_ours": list(views_ours[0]["img"].shape), "input_shape_upstream":
+            list(views_up[0]["img"].shape), "max_pixel_diff": diff, "forward_s": round(dt, 1),
+            "torch_hub_pretrained": enc.get("torch_hub_pretrained"),
+            "upstream_view0_rot_deg": pose_gap(P[:1], np.eye(4)[None])["rot_deg"],
+            "upstream_view0_trans": float(np.abs(P[0, :3, 3]).max()), **pose_gap(out.poses, anchor(hom(P)))}
+
+
+def check_fast3r(preset: str, imgs) -> dict[str, Any]:
+    """Fast3R: runs at all on CPU (device object, "32" precision, dict return, view keys); the package's
+    estimate_camera_poses on the recorded predictions → c2w, view 0's frame."""
+    from fast3r.models.multiview_dust3r_module import MultiViewDUSt3RLitModule as M
+
+    ad = make(preset, config=str(CONFIGS / "fast3r_tiny.json"))
+    rec = Recorder(ad.model())
+    t0 = time.time()
+    out = ad.infer(imgs)
+    dt = time.time() - t0
+    rec.close()
+    preds = rec.calls[-1][2]
+    poses, _ = M.estimate_camera_poses(preds, niter_PnP=100,
+                                       focal_length_estimation_method="first_view_from_global_head")
+    P = np.stack([np.asarray(p, np.float64) for p in poses[0]])
+    return {**pose_gap(out.poses, anchor(P)), "forward_s": round(dt, 1),
+            "view0_exact_identity": bool(np.array_equal(P[0], np.eye(4)))}
+
+
+def check_dust3r(preset: str, imgs) -> dict[str, Any]:
+    """DUSt3R: the demo's sequence (load_images 512, complete symmetrised pairs, inference, PointCloudOptimizer,
+    MST init, 300 iterations, cosine, lr 0.01) rerun on the recorded pair outputs; get_im_poses is c2w."""
+    import torch
+    from dust3r.cloud_opt import GlobalAlignerMode, global_aligner
+    from dust3r.image_pairs import make_pairs
+    from dust3r.inference import inference
+    from dust3r.utils.image import load_images
+
+    ad = make(preset, config=str(CONFIGS / "dust3r_tiny.json"))
+    t0 = time.time()
+    out = ad.infer(imgs)
+    dt = time.time() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        v = load_images(write_pngs(imgs, Path(tmp)), size=512, verbose=False)
+    pairs = make_pairs(v, scene_graph="complete", prefilter=None, symmetrize=True)
+    with torch.no_grad():
+        o = inference(pairs, ad.model(), "cpu", batch_size=1, verbose=False)
+    scene = global_aligner(o, device="cpu", mode=GlobalAlignerMode.PointCloudOptimizer, verbose=False)
+    scene.compute_global_alignment(init="mst", niter=300, schedule="cosine", lr=0.01)
+    P = scene.get_im_poses().detach().numpy()
+    return {**pose_gap(out.poses, anchor(P)), "n_pairs": len(pairs), "forward_and_alignment_s": round(dt, 1)}
+
+
+CHECKS = {"vggt": check_vggt, "zipmap": check_zipmap, "zipmap-ref": check_zipmap, "pi3": check_pi3,
+          "pi3x": check_pi3, "mapanything": check_mapanything, "fast3r": check_fast3r, "dust3r": check_dust3r}
+
+
+def run(preset: str, n_views: int = 3) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(2)
+    imgs = views(n_views)
+    try:
+        res = CHECKS[preset](preset, imgs)
+        res["status"] = "ok"
+    except Exception as exc:  # the report names the failure
+        import traceback
+
+        res = {"status": f"error: {type(exc).__name__}: {exc}", "trace": traceback.format_exc()[-3000:]}
+    return res
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("presets", nargs="*", default=list(CHECKS))
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    out = {}
+    for p in args.presets:
+        out[p] = run(p)
+        print(p, json.dumps({k: v for k, v in out[p].items() if k != "trace"}), flush=True)
+        if "trace" in out[p]:
+            print(out[p]["trace"], file=sys.stderr)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    return 0 if all(v["status"] == "ok" for v in out.values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
