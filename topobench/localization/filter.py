@@ -9,9 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from topobench.geometry import se2
-from topobench.localization.topomap import PlaceModels, pose_loglik
+from topobench.localization import kernels
+from topobench.localization.topomap import PlaceModels
 
-__all__ = ["propagate", "assign_places", "place_belief", "candidate_places", "select_references",
+__all__ = ["propagate", "assign_places", "place_belief", "candidate_places", "select_references", "unit_rows",
            "vpr_candidates", "metric_loglik", "fuse_logliks", "update_weights", "effective_sample_size",
            "multinomial_resample", "dominant_mode", "allocate_counts", "sample_around"]
 
@@ -20,12 +21,19 @@ def propagate(x: NDArray[np.float64], u: NDArray[np.float64], sigma: NDArray[np.
               rng: np.random.Generator) -> NDArray[np.float64]:
     """``x_t = x_{t−1} ⊕ u_t ⊕ exp(η)``, ``η ~ N(0, Q)``, ``Q = diag(σ²)`` (``eq:particle_prediction``)."""
     eta = rng.standard_normal(x.shape) * np.asarray(sigma)
+    if kernels.numba_enabled():
+        return kernels.propagate_compiled(x, u, eta)   # the same numbers, fewer array passes
     return se2.compose(se2.compose(x, u), se2.exp(eta))
 
 
 def assign_places(x: NDArray[np.float64], places: PlaceModels) -> NDArray[np.int64]:
-    """``c = argmax_j P(x | C_j)`` for every particle (``eq:particle_cluster_assignment``)."""
-    return np.argmax(pose_loglik(x, places), axis=1)
+    """``c = argmax_j P(x | C_j)`` for every particle (``eq:particle_cluster_assignment``).
+
+    The compiled kernel (numba, when installed) evaluates the same expression as
+    :func:`~topobench.localization.topomap.pose_loglik` and skips only places an exact bound rules out; the
+    numpy path takes the argmax of the full matrix. Both give the same assignment
+    (:mod:`topobench.localization.kernels`)."""
+    return kernels.assign_places(x, places)
 
 
 def place_belief(c: NDArray[np.int64], w_prev: NDArray[np.float64], n_places: int) -> NDArray[np.float64]:
@@ -45,31 +53,42 @@ def vpr_candidates(app_loglik: NDArray[np.float64], tau_vpr: float) -> NDArray[n
     return keep[np.argsort(-app_loglik[keep], kind="stable")]
 
 
-def select_references(cand_desc: NDArray[np.float32], q: NDArray[np.float32], k: int = 9,
-                      d_min: float = 0.10, d_max: float = 0.50) -> list[int]:
+def unit_rows(desc: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Descriptor rows as float64 unit vectors, exactly as :func:`select_references` normalises its
+    candidates (row by row, so the rows of a map normalised once equal those of any subset normalised alone)."""
+    c = np.asarray(desc, np.float64)
+    return c / (np.linalg.norm(c, axis=1, keepdims=True) + 1e-12)
+
+
+def select_references(cand_desc: NDArray[np.floating], q: NDArray[np.float32], k: int = 9,
+                      d_min: float = 0.10, d_max: float = 0.50, *, unit: bool = False) -> list[int]:
     """Cluster-conditioned reference selection (``alg:reference_selection``).
 
     The candidate most similar to the query first; then, while fewer than ``k``, the unselected candidate with
     the smallest ``δ_i = min_r d_cos(d_i, d_r)`` among those with ``d_min ≤ δ_i ≤ d_max``. Indices into
-    ``cand_desc``.
+    ``cand_desc``. ``unit=True``: the rows are already :func:`unit_rows` (a map normalises its representatives
+    once; the selection is the same).
     """
     if len(cand_desc) == 0:
         return []
-    c = np.asarray(cand_desc, np.float64)
-    c = c / (np.linalg.norm(c, axis=1, keepdims=True) + 1e-12)
+    c = cand_desc if unit else unit_rows(cand_desc)
     qq = np.asarray(q, np.float64)
     qq = qq / (np.linalg.norm(qq) + 1e-12)
     first = int(np.argmax(c @ qq))
     sel = [first]
+    if k <= 1:
+        return sel
     delta = 1.0 - c @ c[first]
     taken = np.zeros(len(c), bool)
     taken[first] = True
-    while len(sel) < k:
+    while True:
         valid = (~taken) & (delta >= d_min) & (delta <= d_max)
         if not valid.any():
             break
         i = int(np.flatnonzero(valid)[np.argmin(delta[valid])])
         sel.append(i)
+        if len(sel) >= k:  # the k-th reference: no δ update is needed after it
+            break
         taken[i] = True
         delta = np.minimum(delta, 1.0 - c @ c[i])
     return sel
@@ -81,10 +100,15 @@ def metric_loglik(x: NDArray[np.float64], x_g: NDArray[np.float64], sigma_g: flo
 
 
 def _znorm(lam: NDArray[np.float64]) -> NDArray[np.float64]:
-    sd = lam.std()
+    """``(λ − mean λ) / std λ``, 0 where the spread is ~0. Spelled out as numpy's own ``mean`` and ``std``
+    compute them (pairwise ``add.reduce``, then ``/ n``; the deviations reused), in one pass fewer."""
+    lam = np.asarray(lam, np.float64)
+    n = lam.size
+    d = lam - np.add.reduce(lam, axis=None) / n
+    sd = np.sqrt(np.add.reduce(d * d, axis=None) / n)
     if not np.isfinite(sd) or sd < 1e-12:
         return np.zeros_like(lam)
-    return (lam - lam.mean()) / sd
+    return d / sd
 
 
 def fuse_logliks(l_app: NDArray[np.float64], l_met: NDArray[np.float64] | None, alpha: float) -> NDArray[np.float64]:
@@ -158,38 +182,10 @@ def dominant_mode(x: NDArray[np.float64], w: NDArray[np.float64], c: NDArray[np.
     idx = np.flatnonzero(c == place) if scope == "place" else np.arange(len(x))
     xs = x[idx]
     nth = max(1, int(round(2 * np.pi / cell_yaw)))
-    cx = np.floor(xs[:, 0] / cell).astype(np.int64)
-    cy = np.floor(xs[:, 1] / cell).astype(np.int64)
-    ct = np.floor((xs[:, 2] + np.pi) / (2 * np.pi) * nth).astype(np.int64) % nth
-    if np.ptp(cx) <= 1 and np.ptp(cy) <= 1:  # compact: one mode (the common case, cheap)
-        members = idx
-    else:
-        span = 1 << 20
-        code = ((cx - cx.min()) * span + (cy - cy.min())) * nth + ct
-        uniq, inv = np.unique(code, return_inverse=True)
-        ux, uy = np.divmod(uniq // nth, span)
-        ut = uniq % nth
-        # the 13 "positive" neighbour offsets of the 26-neighbourhood, all cells at once
-        nbx, nby, nbt = (ux[None] + _OFF[:, :1]), (uy[None] + _OFF[:, 1:2]), (ut[None] + _OFF[:, 2:3]) % nth
-        nb = ((nbx * span + nby) * nth + nbt).ravel()
-        pos = np.minimum(np.searchsorted(uniq, nb), len(uniq) - 1)
-        hit = uniq[pos] == nb
-        r = np.tile(np.arange(len(uniq)), len(_OFF))[hit]
-        cc = pos[hit]
-        # connected components by label propagation with pointer jumping (a handful of passes)
-        lab = np.arange(len(uniq))
-        while True:
-            new = lab.copy()
-            np.minimum.at(new, r, lab[cc])
-            np.minimum.at(new, cc, lab[r])
-            new = new[new]
-            if np.array_equal(new, lab):
-                break
-            lab = new
-        mass = np.bincount(lab[inv], weights=w[idx], minlength=len(uniq))
-        members = idx[lab[inv] == int(np.argmax(mass))]
+    members = idx[kernels.mode_members(xs, w[idx], cell, nth, _OFF)] if len(idx) else idx
     mask = np.zeros(len(x), bool)
     mask[members] = True
     wm = w[members]
-    pose = se2.weighted_mean(x[members], wm if wm.sum() > 0 else None, max_iter=5, tol=1e-10)
+    mean = kernels.weighted_mean_compiled if kernels.numba_enabled() else se2.weighted_mean
+    pose = mean(x[members], wm if wm.sum() > 0 else None, max_iter=5, tol=1e-10)
     return pose, place, mask

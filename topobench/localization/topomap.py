@@ -157,6 +157,32 @@ class PlaceModels:
         self._cs = np.stack([np.cos(self.mu_p[:, 2]), np.sin(self.mu_p[:, 2])])
         ci = self.cov_inv
         self._q = np.stack([ci[:, 0, 0], ci[:, 1, 1], ci[:, 2, 2], 2 * ci[:, 0, 1], 2 * ci[:, 0, 2], 2 * ci[:, 1, 2]])
+        self._bound: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._mu_d64: NDArray[np.float64] | None = None
+
+    @property
+    def mu_d64(self) -> NDArray[np.float64]:
+        """``μ_j^d`` as float64 (the exact conversion :func:`appearance_loglik` uses), made once per map."""
+        if self._mu_d64 is None:
+            self._mu_d64 = self.mu_d.astype(np.float64)
+        return self._mu_d64
+
+    @property
+    def scratch_d(self) -> NDArray[np.float64]:
+        """An (M, D) float64 work buffer of :func:`appearance_loglik` (not shared between threads)."""
+        if getattr(self, "_scratch_d", None) is None:
+            self._scratch_d = np.empty(self.mu_d.shape, np.float64)
+        return self._scratch_d
+
+    @property
+    def bound_coeffs(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per-place coefficients of the exact pruning bound of the compiled place assignment
+        (:func:`topobench.localization.kernels.place_bound_coeffs`), computed once."""
+        if self._bound is None:
+            from topobench.localization.kernels import place_bound_coeffs
+
+            self._bound = place_bound_coeffs(self.cov_inv)
+        return self._bound
 
     @property
     def n_places(self) -> int:
@@ -196,7 +222,11 @@ def appearance_loglik(q: NDArray[np.float32], places: PlaceModels) -> NDArray[np
 
     ``distance1d``: ``−½ (log 2π + log σ² + ‖d − μ‖² / σ²)``; ``isotropic``: ``−½ (D log 2πσ² + ‖d − μ‖² / σ²)``.
     """
-    d2 = ((places.mu_d.astype(np.float64) - np.asarray(q, np.float64)[None]) ** 2).sum(axis=1)
+    # ((μ − d)²).sum(axis=1) in a scratch buffer of the map (no fresh (M, D) temporaries: same numbers)
+    buf = places.scratch_d
+    np.subtract(places.mu_d64, np.asarray(q, np.float64)[None], out=buf)
+    np.square(buf, out=buf)
+    d2 = np.add.reduce(buf, axis=1)
     s2 = places.sigma2_d
     if places.density == "isotropic":
         D = places.mu_d.shape[1]

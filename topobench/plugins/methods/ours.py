@@ -60,6 +60,16 @@ class TopoMap(DeployableMap):
         order = np.argsort(rep_place, kind="stable")
         self._by_place = np.split(order, np.cumsum(np.bincount(rep_place, minlength=places.n_places))[:-1])
 
+    def unit_desc(self, reps: np.ndarray) -> np.ndarray:
+        """The representatives' descriptors as float64 unit rows (:func:`~topobench.localization.filter.unit_rows`
+        of the whole map, made once), gathered into a reused buffer: valid until the next call."""
+        if getattr(self, "_unit", None) is None:
+            self._unit = pf.unit_rows(self.rep_desc)
+            self._unit_buf = np.empty_like(self._unit)
+        # mode="clip": numpy buffers ``out`` (a fresh allocation) under the default mode="raise"; the indices
+        # come from reps_of and are in range
+        return np.take(self._unit, reps, axis=0, out=self._unit_buf[:len(reps)], mode="clip")
+
     def reps_of(self, places: Iterable[int]) -> np.ndarray:
         """Representatives of the given places, in place order (the ordered candidate list)."""
         parts = [self._by_place[int(j)] for j in places]
@@ -183,7 +193,7 @@ class Ours(Method):
         lim = m.meta.get("calibrated") or rc
         with context.timer("references"):
             cands = m.reps_of(cand_places)
-            sel = pf.select_references(m.rep_desc[cands], q.descriptor, rc["k"], lim["d_min"], lim["d_max"])
+            sel = pf.select_references(m.unit_desc(cands), q.descriptor, rc["k"], lim["d_min"], lim["d_max"], unit=True)
             refs = cands[sel]
             ref_imgs = [m.image(int(r)) for r in refs]
         diag["n_candidates"] = len(cands)
