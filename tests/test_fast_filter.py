@@ -35,18 +35,14 @@ def same(a, b) -> bool:
 
 
 def _paths(fn):
-    """``fn()`` on the numpy path, then on the compiled path (``TOPOBENCH_NUMBA`` restored after)."""
-    old = os.environ.get("TOPOBENCH_NUMBA")
+    """``fn()`` on the numpy path, then on the compiled path (the setting restored after)."""
+    old = K.set_enabled(False)
     try:
-        os.environ["TOPOBENCH_NUMBA"] = "0"
         a = fn()
-        os.environ["TOPOBENCH_NUMBA"] = "1"
+        K.set_enabled(True)
         return a, fn()
     finally:
-        if old is None:
-            os.environ.pop("TOPOBENCH_NUMBA", None)
-        else:
-            os.environ["TOPOBENCH_NUMBA"] = old
+        K.set_enabled(old)
 
 
 def _elongated_places(rng, m=16, spread=20.0):
@@ -209,12 +205,22 @@ def test_appearance_loglik_is_the_plain_expression():
             assert same(appearance_loglik(q, p), ref)
 
 
-def test_numpy_path_when_disabled(monkeypatch):
-    monkeypatch.setenv("TOPOBENCH_NUMBA", "0")
-    assert not K.numba_enabled()
-    p = _elongated_places(np.random.default_rng(7), 4)
-    x = _particles(np.random.default_rng(8), p, 50)
-    assert np.array_equal(pf.assign_places(x, p), K.assign_places_numpy(x, p))
+def test_numpy_path_when_disabled():
+    import subprocess
+    import sys
+
+    code = "from topobench.localization import kernels as K; print(K.numba_enabled())"
+    env = {**os.environ, "TOPOBENCH_NUMBA": "0"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.strip() == "False"
+    old = K.set_enabled(False)
+    try:
+        assert not K.numba_enabled()
+        p = _elongated_places(np.random.default_rng(7), 4)
+        x = _particles(np.random.default_rng(8), p, 50)
+        assert np.array_equal(pf.assign_places(x, p), K.assign_places_numpy(x, p))
+    finally:
+        K.set_enabled(old)
 
 
 # --------------------------------------------------------------------------------- reference selection
@@ -286,14 +292,12 @@ def fixture_stream() -> FilterFixture:
     return FilterFixture.load()
 
 
-def test_replay_reproduces_the_recorded_run(monkeypatch, fixture_stream):
+def test_replay_reproduces_the_recorded_run(fixture_stream):
     """The recorded ours run (frames.csv x, y, yaw), bit for bit, on the numpy path and the compiled path."""
     fx = fixture_stream
-    monkeypatch.setenv("TOPOBENCH_NUMBA", "0")
-    assert same(replay(fx).estimates, fx.estimates)
-    if K.HAVE_NUMBA:
-        monkeypatch.setenv("TOPOBENCH_NUMBA", "1")
-        assert same(replay(fx, appearance=True).estimates, fx.estimates)
+    a, b = _paths(lambda: replay(fx, appearance=True).estimates)
+    assert same(a, fx.estimates)
+    assert same(b, fx.estimates)
 
 
 @needs_numba
@@ -303,3 +307,22 @@ def test_replay_paths_agree_at_other_particle_counts(fixture_stream, n_particles
     assert same(a.estimates, b.estimates)
     assert [d["place"] for d in a.diagnostics] == [d["place"] for d in b.diagnostics]
     assert [d["n_eff"] for d in a.diagnostics] == [d["n_eff"] for d in b.diagnostics]
+
+
+def test_bench_perf_filter_reports_the_paper_axis(tmp_path, capsys, fixture_stream):
+    import json
+
+    from topobench.harness.cli import main
+
+    out = tmp_path / "pf.png"
+    assert main(["perf", "filter", "--particles", "50,200", "--repeat", "1", "-o", str(out),
+                 "--json", str(tmp_path / "pf.json")]) == 0
+    text = capsys.readouterr().out
+    assert "26.38" in text and "5.6" in text           # the paper's figures beside ours
+    data = json.loads((tmp_path / "pf.json").read_text())
+    rows = {r["n_particles"]: r for r in data["rows"]}
+    assert set(rows) == {50, 200} and rows[200]["frames"] == fixture_stream.n_frames - 1
+    assert rows[200]["p90_ms"] >= rows[200]["median_ms"] > 0
+    assert rows[200]["speedup_vs_paper"] == pytest.approx(26.38 / rows[200]["median_ms"])
+    assert out.exists() and out.with_suffix(".svg").exists()
+    assert data["machine"]["cores"] and "cpu" in data["machine"]

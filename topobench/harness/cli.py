@@ -615,6 +615,51 @@ def cmd_perf_ff3d(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_perf_filter(args: argparse.Namespace) -> int:
+    """``bench perf filter``: the particle-filter step latency of ``fig:particle_count_tradeoff`` on this
+    machine (recorded synthetic-indoor stream through ours' own loop), beside the paper's figures."""
+    import json
+
+    from tabulate import tabulate
+
+    from topobench.harness.perf import filter_latency, machine_description, plot_filter_latency
+
+    try:
+        counts = [int(v) for v in args.particles.split(",") if v]
+    except ValueError:
+        raise UserError(f"--particles {args.particles!r}: expected a comma list of integers, e.g. 50,200,2000"
+                        ) from None
+    if not counts or min(counts) < 1 or args.repeat < 1:
+        raise UserError("--particles needs positive counts and --repeat at least 1")
+    fixture = Path(args.fixture) if args.fixture else None
+    if fixture is not None and not fixture.exists():
+        raise UserError(f"--fixture {fixture}: no such file (scripts/record_filter_fixture.py writes one)")
+    compiled = False if args.numpy else None
+    machine = machine_description()
+    rows = filter_latency(counts, repeat=args.repeat, fixture=fixture, compiled=compiled)
+    machine["load_1_5_15_after"] = machine_description()["load_1_5_15"]
+    path = "numpy path (compiled kernels off)" if args.numpy or not machine["compiled_kernels"] else "compiled kernels"
+    print(tabulate([(r["n_particles"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}",
+                     "-" if r["paper_ms"] is None else f"{r['paper_ms']:.2f}",
+                     "-" if r["speedup_vs_paper"] is None else f"{r['speedup_vs_paper']:.0f}×", r["frames"])
+                    for r in rows],
+                   headers=["N_p", "median [ms]", "P90 [ms]", "paper [ms]", "paper / median", "frames"]))
+    print(f"\nfilter stage of ours per frame (fig:particle_count_tradeoff: no reference selection, no FF3D), "
+          f"recorded synthetic-indoor stream, {path}; machine: {machine['cpu']}, {machine['cores']} cores, "
+          f"load {machine['load_1_5_15']} → {machine['load_1_5_15_after']}; numpy {machine['numpy']}, "
+          f"numba {machine['numba'] or '-'}. Paper: its GPU workstation.")
+    figs = []
+    if args.output:
+        out = Path(args.output)
+        for sfx in ("png", "svg"):
+            figs.append(plot_filter_latency(rows, out.with_suffix(f".{sfx}"),
+                                            title=f"{machine['cpu']} ({machine['cores']} cores), {path}"))
+        print("figures: " + ", ".join(str(f) for f in figs))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": machine, "path": path, "rows": rows}, indent=2))
+    return 0
+
+
 def cmd_perf_compare(args: argparse.Namespace) -> int:
     from tabulate import tabulate
 
@@ -930,6 +975,18 @@ def build_parser() -> argparse.ArgumentParser:
     pff.add_argument("--no-intrinsics", action="store_true", help="do not pass the camera intrinsics")
     pff.add_argument("--json", help="also write the measurements to this JSON file")
     pff.set_defaults(func=cmd_perf_ff3d)
+
+    pft = pfsub.add_parser("filter", help="particle-filter step latency against N_p (fig:particle_count_tradeoff)",
+                           description="Replay the recorded synthetic-indoor stream (benchmarks/data/"
+                           "synthetic_indoor_filter.npz) through ours' own loop at each N_p and report the per-frame "
+                           "filter-stage latency (median, P90) beside the paper's published figures.")
+    pft.add_argument("--particles", default="50,100,200,500,1000,2000", help="comma list of N_p")
+    pft.add_argument("--repeat", type=int, default=3, help="replays per N_p (seeds 0, 1, ...; default 3)")
+    pft.add_argument("--numpy", action="store_true", help="time the pure-numpy path (compiled kernels off)")
+    pft.add_argument("--fixture", help="another recorded stream (.npz from scripts/record_filter_fixture.py)")
+    pft.add_argument("-o", "--output", default="perf-filter.png", help="figure path (.png and .svg are written)")
+    pft.add_argument("--json", help="also write the measurements to this JSON file")
+    pft.set_defaults(func=cmd_perf_filter)
 
     dsp = sub.add_parser("datasets", help="dataset tools")
     dsub = dsp.add_subparsers(dest="datasets_command", metavar="ACTION", parser_class=_Parser, required=True)

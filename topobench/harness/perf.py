@@ -24,7 +24,8 @@ from typing import Any
 
 from topobench.harness.errors import UserError
 
-__all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult", "ff3d_latency"]
+__all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult", "ff3d_latency", "PAPER_FILTER_MS",
+           "machine_description", "filter_latency", "plot_filter_latency"]
 
 
 @dataclass
@@ -179,3 +180,97 @@ def ff3d_latency(model, images: Sequence[Any], intrinsics: Any = None, *, repeat
             "gpu": torch.cuda.get_device_name(0) if cuda else None,
             "dtype": getattr(model, "dtype", "float32"),
             "weights": "random-init" if getattr(model, "random_init", False) else "loaded"}
+
+
+#: Per-step particle-filter latency of the paper's ``fig:particle_count_tradeoff`` [ms], by N_p (its GPU
+#: workstation; read from the figure's coordinates in ``reference/paper.tex``).
+PAPER_FILTER_MS: dict[int, float] = {50: 5.60, 100: 10.98, 200: 26.38, 500: 50.21, 1000: 104.29, 2000: 185.08}
+
+
+def machine_description() -> dict[str, Any]:
+    """CPU model, cores, load average and library versions: what a latency figure must be quoted with."""
+    import platform
+
+    import numpy as np
+
+    from topobench.localization import kernels
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        load = None
+    try:
+        import numba
+
+        nb = numba.__version__
+    except ImportError:
+        nb = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "load_1_5_15": load, "python": platform.python_version(),
+            "numpy": np.__version__, "numba": nb, "compiled_kernels": kernels.numba_enabled()}
+
+
+def filter_latency(counts: Sequence[int] = (50, 100, 200, 500, 1000, 2000), *, repeat: int = 3,
+                   fixture: Path | None = None, compiled: bool | None = None) -> list[dict[str, Any]]:
+    """``fig:particle_count_tradeoff``'s latency axis on this machine: the recorded synthetic-indoor stream
+    (:mod:`topobench.harness.replay`) run through ``ours``' own loop at each N_p, ``repeat`` times with seeds
+    0, 1, …; the per-frame ``filter`` stage time (propagation, place assignment, belief, appearance and metric
+    likelihoods, fusion, weights, mode, resampling; no reference selection, no FF3D), first frame (the
+    initialisation) excluded. ``compiled``: force the numba path on or off (default: as configured)."""
+    import numpy as np
+
+    from topobench.harness.replay import FilterFixture, replay
+    from topobench.localization import kernels
+
+    fx = FilterFixture.load(fixture)
+    old = kernels.set_enabled(compiled) if compiled is not None else None
+    rows = []
+    try:
+        replay(fx, n_particles=min(counts))      # JIT / cache load outside the timing
+        for n in counts:
+            times = np.concatenate([replay(fx, n_particles=int(n), seed=s, appearance=True).filter_s[1:]
+                                    for s in range(repeat)]) * 1e3
+            paper = PAPER_FILTER_MS.get(int(n))
+            med = float(np.median(times))
+            rows.append({"n_particles": int(n), "median_ms": med, "p90_ms": float(np.percentile(times, 90)),
+                         "frames": int(times.size), "paper_ms": paper,
+                         "speedup_vs_paper": (paper / med) if paper else None})
+    finally:
+        if old is not None:
+            kernels.set_enabled(old)
+    return rows
+
+
+def plot_filter_latency(rows: Sequence[dict[str, Any]], path: Path, title: str = "") -> Path:
+    """Step latency against N_p, this machine (median, P90 band) beside the paper's figure, log-log."""
+    from topobench.leaderboard.plots import _figure, _save
+
+    plt, fig = _figure(6.0, 4.2)
+    ax = fig.add_subplot(1, 1, 1)
+    n = [r["n_particles"] for r in rows]
+    ax.plot(n, [r["median_ms"] for r in rows], "o-", color="tab:blue", label="topobench, median")
+    ax.fill_between(n, [r["median_ms"] for r in rows], [r["p90_ms"] for r in rows], color="tab:blue", alpha=0.2,
+                    label="topobench, median–P90")
+    pn = [r["n_particles"] for r in rows if r["paper_ms"]]
+    ax.plot(pn, [r["paper_ms"] for r in rows if r["paper_ms"]], "s--", color="0.4",
+            label="paper (fig:particle_count_tradeoff)")
+    for r in rows:
+        if r["speedup_vs_paper"]:
+            ax.annotate(f"{r['speedup_vs_paper']:.0f}×", (r["n_particles"], r["median_ms"]), textcoords="offset points",
+                        xytext=(4, -12), fontsize=8, color="tab:blue")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("particles N_p")
+    ax.set_ylabel("particle-filter latency [ms/step]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(plt, fig, path)

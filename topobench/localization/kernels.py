@@ -18,9 +18,9 @@ A place whose bound lies below the best value found so far, by more than a toler
 rounding error of both expressions (1e-9 relative, about 4.5·10⁶ ulp), cannot be the argmax and is not
 evaluated. Ties resolve to the lowest index, as ``np.argmax`` does.
 
-``TOPOBENCH_NUMBA=0`` turns the compiled path off (the numpy twin runs); without numba installed the twin
-runs too. Compiled code is cached on disk (numba's ``cache=True``, in ``__pycache__`` or
-``NUMBA_CACHE_DIR``), so only the first process on a machine pays the JIT compilation.
+``TOPOBENCH_NUMBA=0`` (read at import) or :func:`set_enabled` turns the compiled path off (the numpy twin
+runs); without numba installed the twin runs too. Compiled code is cached on disk (numba's ``cache=True``,
+in ``__pycache__`` or ``NUMBA_CACHE_DIR``), so only the first process on a machine pays the JIT compilation.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:  # pragma: no cover
     from topobench.localization.topomap import PlaceModels
 
-__all__ = ["HAVE_NUMBA", "numba_enabled", "assign_places_numpy", "assign_places_compiled", "assign_places",
-           "place_bound_coeffs", "mode_members", "mode_members_numpy", "mode_members_compiled",
+__all__ = ["HAVE_NUMBA", "numba_enabled", "set_enabled", "assign_places_numpy", "assign_places_compiled",
+           "assign_places", "place_bound_coeffs", "mode_members", "mode_members_numpy", "mode_members_compiled",
            "propagate_compiled", "weighted_mean_compiled"]
 
 try:  # numba is an optional dependency (extra "fast"); the numpy twin gives the same result
@@ -50,9 +50,21 @@ _TOL = 1e-9     # relative tolerance of the pruning bound (see the module docstr
 _V_GAIN = 2.5   # ≥ max (h / sin h)² = π² / 4 over |h| ≤ π / 2: bounds ‖u_xy‖² by ‖t‖² in the rounding tolerance
 
 
+_ENABLED = os.environ.get("TOPOBENCH_NUMBA", "1") != "0"   # read once (a per-call environ lookup costs ~1 µs)
+
+
 def numba_enabled() -> bool:
-    """Whether the compiled kernels run: numba importable and ``TOPOBENCH_NUMBA`` not ``0``."""
-    return HAVE_NUMBA and os.environ.get("TOPOBENCH_NUMBA", "1") != "0"
+    """Whether the compiled kernels run: numba importable, ``TOPOBENCH_NUMBA`` not ``0`` at import and not
+    switched off by :func:`set_enabled`."""
+    return HAVE_NUMBA and _ENABLED
+
+
+def set_enabled(enabled: bool) -> bool:
+    """Switch the compiled path on or off for this process (tests, ``bench perf filter``); returns the
+    previous setting. Without numba the numpy path runs regardless."""
+    global _ENABLED
+    old, _ENABLED = _ENABLED, bool(enabled)
+    return old
 
 
 def place_bound_coeffs(cov_inv: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
