@@ -660,6 +660,43 @@ def cmd_perf_filter(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_perf_frame(args: argparse.Namespace) -> int:
+    """``bench perf frame``: each method's online time per query frame, split by stage (one run each)."""
+    import json
+
+    from tabulate import tabulate
+
+    from topobench.harness.cache import Cache
+    from topobench.harness.config import parse_sets
+    from topobench.harness.perf import frame_profile, machine_description
+    from topobench.harness.registry import get_registry
+
+    reg = get_registry()
+    methods = [m for m in args.method.split(",") if m]
+    sets = parse_sets(args.set or [])
+    query = args.query
+    if not query:
+        entry = reg.get("dataset", args.dataset)
+        query = entry.create().query_sequences()[0].name
+    cache = Cache(Path(args.cache_dir) if args.cache_dir else None)
+    machine = machine_description()
+    rows = frame_profile(methods, descriptor=args.descriptor, ff3d=args.ff3d, dataset=args.dataset, query=query,
+                         seed=args.seed, cache=cache, sets=sets)
+    cols = ["ff3d call", "ff3d cache", "decode", "references", "filter", "alignment", "other stages", "rest",
+            "all but ff3d call", "total"]
+    print(tabulate([[r["method"], *(f"{r[c]:.3f}" for c in cols), r["frames"],
+                     f"{r['ff3d_cache_hits']}/{r['ff3d_calls']}"] for r in rows],
+                   headers=["method", *cols, "frames", "ff3d cache hits"]))
+    print(f"\nmedian ms per query frame ({args.dataset}:{query}, seed {args.seed}, first frame excluded): "
+          "ff3d call = the model's infer; ff3d cache = hashing the input images and the cache lookup; decode = "
+          "query and reference image decode/resize; rest = the frame's wall time minus its stages (harness loop, "
+          f"diagnostics). Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_1_5_15']}, "
+          f"compiled kernels {'on' if machine['compiled_kernels'] else 'off'}.")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": machine, "query": query, "rows": rows}, indent=2))
+    return 0
+
+
 def cmd_perf_compare(args: argparse.Namespace) -> int:
     from tabulate import tabulate
 
@@ -987,6 +1024,20 @@ def build_parser() -> argparse.ArgumentParser:
     pft.add_argument("-o", "--output", default="perf-filter.png", help="figure path (.png and .svg are written)")
     pft.add_argument("--json", help="also write the measurements to this JSON file")
     pft.set_defaults(func=cmd_perf_filter)
+
+    pfr = pfsub.add_parser("frame", help="online time per query frame split by stage (FF3D call, decode, references, "
+                           "filter, rest)", description="Run each method once (cached descriptors, maps and FF3D "
+                           "outputs are used when present) and split its per-frame online time.")
+    pfr.add_argument("--method", default="ours,vpr-ff3d", help="comma list (default ours,vpr-ff3d)")
+    pfr.add_argument("--descriptor", default=DEFAULT_DESCRIPTOR)
+    pfr.add_argument("--ff3d", default=DEFAULT_FF3D)
+    pfr.add_argument("--dataset", default=DEFAULT_DATASET)
+    pfr.add_argument("--query", default="", help="query sequence (default: the dataset's first)")
+    pfr.add_argument("--seed", type=int, default=0)
+    pfr.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override, e.g. filter.n_particles=200")
+    pfr.add_argument("--cache-dir")
+    pfr.add_argument("--json", help="also write the split to this JSON file")
+    pfr.set_defaults(func=cmd_perf_frame)
 
     dsp = sub.add_parser("datasets", help="dataset tools")
     dsub = dsp.add_subparsers(dest="datasets_command", metavar="ACTION", parser_class=_Parser, required=True)

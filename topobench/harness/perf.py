@@ -274,3 +274,102 @@ def plot_filter_latency(rows: Sequence[dict[str, Any]], path: Path, title: str =
     if title:
         ax.set_title(title, fontsize=9)
     return _save(plt, fig, path)
+
+
+class _TimedFF3D:
+    """An FF3D model whose ``infer`` calls are timed (the model's own work, without the harness's cache)."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.name, self.input_size = model.name, model.input_size
+        self.frame = -1                              # set by the caller: the query frame being processed
+        self.times: list[tuple[int, float]] = []
+
+    @property
+    def fingerprint(self) -> Any:
+        return self.model.fingerprint
+
+    def infer(self, images, intrinsics=None):
+        t0 = time.perf_counter()
+        try:
+            return self.model.infer(images, intrinsics)
+        finally:
+            self.times.append((self.frame, time.perf_counter() - t0))
+
+    def __getattr__(self, name: str) -> Any:   # clear_cache, device, ... of the wrapped model
+        return getattr(self.model, name)
+
+
+#: The per-frame split of ``bench perf frame``: (column, the stage timers it sums).
+FRAME_SPLIT = (("decode", ("decode",)), ("references", ("references",)), ("filter", ("filter",)),
+               ("alignment", ("alignment",)))
+
+
+def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset: str, query: str, seed: int,
+                  cache: Any, sets: dict[str, str] | None = None) -> list[dict[str, Any]]:
+    """Each method's online time per query frame on one run, split into the FF3D model call, the FF3D cache
+    (image hashing, lookup), image decode/resize, references, filter, alignment and the rest (the harness loop
+    and whatever no stage times: the wall time of a frame's cycle minus its stages). Medians over the evaluated
+    frames [ms]; the FF3D call is 0 on frames the FF3D cache served."""
+    import tempfile
+
+    import numpy as np
+
+    from topobench.harness import runner as R
+    from topobench.harness.config import config_hash
+    from topobench.harness.registry import get_registry
+
+    reg = get_registry()
+    rows = []
+    for name in methods:
+        entry = reg.get("method", name)
+        spec = R.RunSpec(name, descriptor, ff3d, dataset, query,
+                         seed if getattr(entry.create(), "stochastic", True) else None, dict(sets or {}))
+        res = R.Resolved(spec, reg)
+        objects: dict[Any, Any] = {}
+        proxy = None
+        if "ff3d" in res.entries:
+            proxy = _TimedFF3D(res.entries["ff3d"].create(**res.overrides["ff3d"]))
+            objects[("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))] = proxy
+        stamps: list[float] = []
+        orig = R.query_stream
+
+        def stream(*a, _orig=orig, _proxy=proxy, _stamps=stamps, **k):
+            for q in _orig(*a, **k):
+                _stamps.append(time.perf_counter())
+                if _proxy is not None:
+                    _proxy.frame = len(_stamps) - 1
+                yield q
+            _stamps.append(time.perf_counter())
+
+        R.query_stream = stream
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                result = R.execute_run(spec, out_dir=Path(tmp), cache=cache, rerun=True, objects=objects)
+        finally:
+            R.query_stream = orig
+        fr = result.frames
+        n = len(fr)
+        lat = {c[len("latency_"):-3]: fr[c].fillna(0.0).to_numpy() for c in fr if c.startswith("latency_")}
+        zero = np.zeros(n)
+        wall = 1e3 * np.diff(np.asarray(stamps))[:n]
+        model_ms = np.zeros(n)
+        for i, dt in (proxy.times if proxy is not None else []):
+            if 0 <= i < n:
+                model_ms[i] += 1e3 * dt
+        ff3d_stage = lat.get("ff3d", zero)
+        split = {"ff3d call": model_ms, "ff3d cache": np.maximum(ff3d_stage - model_ms, 0.0)}
+        for col, stages in FRAME_SPLIT:
+            split[col] = sum((lat.get(s, zero) for s in stages), zero)
+        known = set(lat) - {"ff3d", "descriptor"} - {s for _, st in FRAME_SPLIT for s in st}
+        split["other stages"] = sum((lat[s] for s in known), zero)
+        timed = sum(split.values(), zero)
+        split["rest"] = np.maximum(wall - timed, 0.0)
+        ev = np.arange(n) >= 1     # the first frame initialises
+        row = {"method": name, "frames": int(ev.sum()), "ff3d_cache_hits": result.timing.get("ff3d_cache_hits"),
+               "ff3d_calls": result.timing.get("ff3d_calls")}
+        row.update({k: float(np.median(v[ev])) for k, v in split.items()})
+        row["all but ff3d call"] = float(np.median((wall - model_ms)[ev]))
+        row["total"] = float(np.median(wall[ev]))
+        rows.append(row)
+    return rows

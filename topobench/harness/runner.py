@@ -119,6 +119,17 @@ def query_stream(seq: Sequence, descriptors: np.ndarray, stride: int = 1) -> Ite
         acc = se2.identity()
 
 
+def _timed(stream: Iterator[QueryFrame], timer: StageTimer, stage: str) -> Iterator[QueryFrame]:
+    """``stream`` with the time to produce each item (the query image's decode) counted in ``stage``."""
+    it = iter(stream)
+    while True:
+        with timer(stage):
+            q = next(it, None)
+        if q is None:
+            return
+        yield q
+
+
 def _git_sha() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
@@ -265,7 +276,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     gt = {f.index: f.pose for f in query.frames}
     ts = {f.index: f.timestamp for f in query.frames}
     rows: list[dict[str, Any]] = []
-    stream = query_stream(query, q_desc, dataset.query_stride)
+    stream = _timed(query_stream(query, q_desc, dataset.query_stride), timer, "decode")
     n_eval = (len(query) + dataset.query_stride - 1) // dataset.query_stride
     it = method.localize(deployable, stream, context)
     timer.new_frame()

@@ -176,6 +176,51 @@ if HAVE_NUMBA:
         return i
 
     @_numba.njit(cache=True, fastmath=False, nogil=True)
+    def _argsort_stable(a):  # pragma: no cover - compiled
+        """Stable argsort of an int64 array (bottom-up merge sort; plain loops compile far faster than numba's
+        generic np.argsort)."""
+        n = a.shape[0]
+        idx = np.arange(n)
+        tmp = np.empty(n, np.int64)
+        width = 1
+        while width < n:
+            for lo in range(0, n, 2 * width):
+                mid = min(lo + width, n)
+                hi = min(lo + 2 * width, n)
+                i, j, k = lo, mid, lo
+                while i < mid and j < hi:
+                    if a[idx[j]] < a[idx[i]]:
+                        tmp[k] = idx[j]
+                        j += 1
+                    else:
+                        tmp[k] = idx[i]
+                        i += 1
+                    k += 1
+                while i < mid:
+                    tmp[k] = idx[i]
+                    i += 1
+                    k += 1
+                while j < hi:
+                    tmp[k] = idx[j]
+                    j += 1
+                    k += 1
+            idx, tmp = tmp, idx
+            width *= 2
+        return idx
+
+    @_numba.njit(cache=True, fastmath=False, nogil=True)
+    def _search_left(a, v):  # pragma: no cover - compiled
+        """np.searchsorted(a, v, side="left") on a sorted int64 array."""
+        lo, hi = 0, a.shape[0]
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if a[mid] < v:
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo
+
+    @_numba.njit(cache=True, fastmath=False, nogil=True)
     def _mode_kernel(xs, ws, cell, nth, off):  # pragma: no cover - compiled
         n = xs.shape[0]
         cx = np.empty(n, np.int64)
@@ -187,11 +232,17 @@ if HAVE_NUMBA:
             cy[i] = np.int64(np.floor(xs[i, 1] / cell))
             ct[i] = np.int64(np.floor((xs[i, 2] + np.pi) / two_pi * nth)) % nth
         keep = np.ones(n, np.bool_)
-        if cx.max() - cx.min() <= 1 and cy.max() - cy.min() <= 1:
+        x0, x1, y0, y1 = cx[0], cx[0], cy[0], cy[0]
+        for i in range(n):
+            x0, x1 = min(x0, cx[i]), max(x1, cx[i])
+            y0, y1 = min(y0, cy[i]), max(y1, cy[i])
+        if x1 - x0 <= 1 and y1 - y0 <= 1:
             return keep
         span = np.int64(1) << 20
-        code = ((cx - cx.min()) * span + (cy - cy.min())) * nth + ct
-        order = np.argsort(code, kind="mergesort")
+        code = np.empty(n, np.int64)
+        for i in range(n):
+            code[i] = ((cx[i] - x0) * span + (cy[i] - y0)) * nth + ct[i]
+        order = _argsort_stable(code)
         inv = np.empty(n, np.int64)
         uniq = np.empty(n, np.int64)
         u = -1
@@ -210,7 +261,7 @@ if HAVE_NUMBA:
             ut = uniq[a] % nth
             for o in range(off.shape[0]):
                 nb = ((ux + off[o, 0]) * span + (uy + off[o, 1])) * nth + (ut + off[o, 2]) % nth
-                pos = np.searchsorted(uniq, nb)
+                pos = _search_left(uniq, nb)
                 if pos > nu - 1:
                     pos = nu - 1
                 if uniq[pos] == nb:

@@ -195,6 +195,7 @@ class Ours(Method):
             cands = m.reps_of(cand_places)
             sel = pf.select_references(m.unit_desc(cands), q.descriptor, rc["k"], lim["d_min"], lim["d_max"], unit=True)
             refs = cands[sel]
+        with context.timer("decode"):
             ref_imgs = [m.image(int(r)) for r in refs]
         diag["n_candidates"] = len(cands)
         diag["references"] = m.rep_index[refs].tolist()
@@ -240,7 +241,8 @@ class Ours(Method):
         x = w = c = None
         for t, q in enumerate(query_stream):
             diag: dict[str, Any] = {}
-            q_img, q_K = resize_with_intrinsics(q.image, q.intrinsics, size)
+            with context.timer("decode"):
+                q_img, q_K = resize_with_intrinsics(q.image, q.intrinsics, size)
             with context.timer("filter"):
                 app_place = self._appearance(m, q)
             if t == 0:

@@ -106,6 +106,7 @@ class VprFF3D(Method):
             diag: dict[str, Any] = {}
             with context.timer("references"):
                 refs = retrieve(unit_desc, q.descriptor, k, normalized=True)
+            with context.timer("decode"):
                 imgs = [q.image] + [m.image(int(r)) for r in refs]
             diag["references"] = refs.tolist()
             diag["n_references"] = len(refs)
