@@ -38,11 +38,27 @@ def test_bench_run_writes_valid_results_and_prints_leaderboard(tiny_results):
         np.testing.assert_allclose(f["e_p"], np.hypot(f.x - f.gt_x, f.y - f.gt_y))
         assert not f["evaluated"].iloc[0] and f["evaluated"].iloc[1:].all()
         assert {"descriptor_s", "references_s", "ff3d_s", "filter_s", "total_s"} <= set(r.timing)
+        assert r.timing["decode_s"] > 0   # the query images' decode (and ours' resize, references' decode)
     for method in ("ours", "allom", "vpr-ff3d"):
         assert any(line.startswith(f"| synthetic-indoor | {method}") for line in proc.stdout.splitlines())
     # maps: ours keeps fewer images than vpr-ff3d keeps of the full map
     size = {r.run["method"]: r.metrics["map_size_mib"] for r in runs}
     assert size["ours"] < size["vpr-ff3d"]
+
+
+def test_bench_perf_frame_splits_the_online_time(tiny_results, tmp_path):
+    out = tmp_path / "frame.json"
+    proc = run_bench("perf", "frame", "--method", "ours,vpr-ff3d", "--query", "night", *TINY, "--json", out)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = {r["method"]: r for r in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"ours", "vpr-ff3d"}
+    for r in rows.values():
+        assert r["frames"] > 0 and r["decode"] > 0 and r["total"] > 0
+        assert r["all but ff3d call"] <= r["total"] + 1e-9
+        # tiny_results ran the same runs: every FF3D call is served by the cache, no model call is made
+        assert r["ff3d_cache_hits"] == r["ff3d_calls"] and r["ff3d call"] == 0.0
+    assert rows["ours"]["filter"] > 0 and rows["vpr-ff3d"]["filter"] == 0.0
+    assert "all but ff3d call" in proc.stdout
 
 
 def test_rerun_is_resumed_and_leaderboard_reads_results(tiny_results):
