@@ -615,6 +615,88 @@ def cmd_perf_ff3d(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_perf_filter(args: argparse.Namespace) -> int:
+    """``bench perf filter``: the particle-filter step latency of ``fig:particle_count_tradeoff`` on this
+    machine (recorded synthetic-indoor stream through ours' own loop), beside the paper's figures."""
+    import json
+
+    from tabulate import tabulate
+
+    from topobench.harness.perf import filter_latency, machine_description, plot_filter_latency
+
+    try:
+        counts = [int(v) for v in args.particles.split(",") if v]
+    except ValueError:
+        raise UserError(f"--particles {args.particles!r}: expected a comma list of integers, e.g. 50,200,2000"
+                        ) from None
+    if not counts or min(counts) < 1 or args.repeat < 1:
+        raise UserError("--particles needs positive counts and --repeat at least 1")
+    fixture = Path(args.fixture) if args.fixture else None
+    if fixture is not None and not fixture.exists():
+        raise UserError(f"--fixture {fixture}: no such file (scripts/record_filter_fixture.py writes one)")
+    compiled = False if args.numpy else None
+    machine = machine_description()
+    rows = filter_latency(counts, repeat=args.repeat, fixture=fixture, compiled=compiled)
+    machine["load_1_5_15_after"] = machine_description()["load_1_5_15"]
+    path = "numpy path (compiled kernels off)" if args.numpy or not machine["compiled_kernels"] else "compiled kernels"
+    print(tabulate([(r["n_particles"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}",
+                     "-" if r["paper_ms"] is None else f"{r['paper_ms']:.2f}",
+                     "-" if r["speedup_vs_paper"] is None else f"{r['speedup_vs_paper']:.0f}×", r["frames"])
+                    for r in rows],
+                   headers=["N_p", "median [ms]", "P90 [ms]", "paper [ms]", "paper / median", "frames"]))
+    print(f"\nfilter stage of ours per frame (fig:particle_count_tradeoff: no reference selection, no FF3D), "
+          f"recorded synthetic-indoor stream, {path}; machine: {machine['cpu']}, {machine['cores']} cores, "
+          f"load {machine['load_1_5_15']} → {machine['load_1_5_15_after']}; numpy {machine['numpy']}, "
+          f"numba {machine['numba'] or '-'}. Paper: its GPU workstation.")
+    figs = []
+    if args.output:
+        out = Path(args.output)
+        for sfx in ("png", "svg"):
+            figs.append(plot_filter_latency(rows, out.with_suffix(f".{sfx}"),
+                                            title=f"{machine['cpu']} ({machine['cores']} cores), {path}"))
+        print("figures: " + ", ".join(str(f) for f in figs))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": machine, "path": path, "rows": rows}, indent=2))
+    return 0
+
+
+def cmd_perf_frame(args: argparse.Namespace) -> int:
+    """``bench perf frame``: each method's online time per query frame, split by stage (one run each)."""
+    import json
+
+    from tabulate import tabulate
+
+    from topobench.harness.cache import Cache
+    from topobench.harness.config import parse_sets
+    from topobench.harness.perf import frame_profile, machine_description
+    from topobench.harness.registry import get_registry
+
+    reg = get_registry()
+    methods = [m for m in args.method.split(",") if m]
+    sets = parse_sets(args.set or [])
+    query = args.query
+    if not query:
+        entry = reg.get("dataset", args.dataset)
+        query = entry.create().query_sequences()[0].name
+    cache = Cache(Path(args.cache_dir) if args.cache_dir else None)
+    machine = machine_description()
+    rows = frame_profile(methods, descriptor=args.descriptor, ff3d=args.ff3d, dataset=args.dataset, query=query,
+                         seed=args.seed, cache=cache, sets=sets)
+    cols = ["ff3d call", "ff3d cache", "decode", "references", "filter", "alignment", "other stages", "rest",
+            "all but ff3d call", "total"]
+    print(tabulate([[r["method"], *(f"{r[c]:.3f}" for c in cols), r["frames"],
+                     f"{r['ff3d_cache_hits']}/{r['ff3d_calls']}"] for r in rows],
+                   headers=["method", *cols, "frames", "ff3d cache hits"]))
+    print(f"\nmedian ms per query frame ({args.dataset}:{query}, seed {args.seed}, first frame excluded): "
+          "ff3d call = the model's infer; ff3d cache = hashing the input images and the cache lookup; decode = "
+          "query and reference image decode/resize; rest = the frame's wall time minus its stages (harness loop, "
+          f"diagnostics). Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_1_5_15']}, "
+          f"compiled kernels {'on' if machine['compiled_kernels'] else 'off'}.")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": machine, "query": query, "rows": rows}, indent=2))
+    return 0
+
+
 def cmd_perf_compare(args: argparse.Namespace) -> int:
     from tabulate import tabulate
 
@@ -930,6 +1012,32 @@ def build_parser() -> argparse.ArgumentParser:
     pff.add_argument("--no-intrinsics", action="store_true", help="do not pass the camera intrinsics")
     pff.add_argument("--json", help="also write the measurements to this JSON file")
     pff.set_defaults(func=cmd_perf_ff3d)
+
+    pft = pfsub.add_parser("filter", help="particle-filter step latency against N_p (fig:particle_count_tradeoff)",
+                           description="Replay the recorded synthetic-indoor stream (benchmarks/data/"
+                           "synthetic_indoor_filter.npz) through ours' own loop at each N_p and report the per-frame "
+                           "filter-stage latency (median, P90) beside the paper's published figures.")
+    pft.add_argument("--particles", default="50,100,200,500,1000,2000", help="comma list of N_p")
+    pft.add_argument("--repeat", type=int, default=3, help="replays per N_p (seeds 0, 1, ...; default 3)")
+    pft.add_argument("--numpy", action="store_true", help="time the pure-numpy path (compiled kernels off)")
+    pft.add_argument("--fixture", help="another recorded stream (.npz from scripts/record_filter_fixture.py)")
+    pft.add_argument("-o", "--output", default="perf-filter.png", help="figure path (.png and .svg are written)")
+    pft.add_argument("--json", help="also write the measurements to this JSON file")
+    pft.set_defaults(func=cmd_perf_filter)
+
+    pfr = pfsub.add_parser("frame", help="online time per query frame split by stage (FF3D call, decode, references, "
+                           "filter, rest)", description="Run each method once (cached descriptors, maps and FF3D "
+                           "outputs are used when present) and split its per-frame online time.")
+    pfr.add_argument("--method", default="ours,vpr-ff3d", help="comma list (default ours,vpr-ff3d)")
+    pfr.add_argument("--descriptor", default=DEFAULT_DESCRIPTOR)
+    pfr.add_argument("--ff3d", default=DEFAULT_FF3D)
+    pfr.add_argument("--dataset", default=DEFAULT_DATASET)
+    pfr.add_argument("--query", default="", help="query sequence (default: the dataset's first)")
+    pfr.add_argument("--seed", type=int, default=0)
+    pfr.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override, e.g. filter.n_particles=200")
+    pfr.add_argument("--cache-dir")
+    pfr.add_argument("--json", help="also write the split to this JSON file")
+    pfr.set_defaults(func=cmd_perf_frame)
 
     dsp = sub.add_parser("datasets", help="dataset tools")
     dsub = dsp.add_subparsers(dest="datasets_command", metavar="ACTION", parser_class=_Parser, required=True)

@@ -24,7 +24,8 @@ from typing import Any
 
 from topobench.harness.errors import UserError
 
-__all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult", "ff3d_latency"]
+__all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult", "ff3d_latency", "PAPER_FILTER_MS",
+           "machine_description", "filter_latency", "plot_filter_latency"]
 
 
 @dataclass
@@ -179,3 +180,196 @@ def ff3d_latency(model, images: Sequence[Any], intrinsics: Any = None, *, repeat
             "gpu": torch.cuda.get_device_name(0) if cuda else None,
             "dtype": getattr(model, "dtype", "float32"),
             "weights": "random-init" if getattr(model, "random_init", False) else "loaded"}
+
+
+#: Per-step particle-filter latency of the paper's ``fig:particle_count_tradeoff`` [ms], by N_p (its GPU
+#: workstation; read from the figure's coordinates in ``reference/paper.tex``).
+PAPER_FILTER_MS: dict[int, float] = {50: 5.60, 100: 10.98, 200: 26.38, 500: 50.21, 1000: 104.29, 2000: 185.08}
+
+
+def machine_description() -> dict[str, Any]:
+    """CPU model, cores, load average and library versions: what a latency figure must be quoted with."""
+    import platform
+
+    import numpy as np
+
+    from topobench.localization import kernels
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        load = None
+    try:
+        import numba
+
+        nb = numba.__version__
+    except ImportError:
+        nb = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "load_1_5_15": load, "python": platform.python_version(),
+            "numpy": np.__version__, "numba": nb, "compiled_kernels": kernels.numba_enabled()}
+
+
+def filter_latency(counts: Sequence[int] = (50, 100, 200, 500, 1000, 2000), *, repeat: int = 3,
+                   fixture: Path | None = None, compiled: bool | None = None) -> list[dict[str, Any]]:
+    """``fig:particle_count_tradeoff``'s latency axis on this machine: the recorded synthetic-indoor stream
+    (:mod:`topobench.harness.replay`) run through ``ours``' own loop at each N_p, ``repeat`` times with seeds
+    0, 1, …; the per-frame ``filter`` stage time (propagation, place assignment, belief, appearance and metric
+    likelihoods, fusion, weights, mode, resampling; no reference selection, no FF3D), first frame (the
+    initialisation) excluded. ``compiled``: force the numba path on or off (default: as configured)."""
+    import numpy as np
+
+    from topobench.harness.replay import FilterFixture, replay
+    from topobench.localization import kernels
+
+    fx = FilterFixture.load(fixture)
+    old = kernels.set_enabled(compiled) if compiled is not None else None
+    rows = []
+    try:
+        replay(fx, n_particles=min(counts))      # JIT / cache load outside the timing
+        for n in counts:
+            times = np.concatenate([replay(fx, n_particles=int(n), seed=s, appearance=True).filter_s[1:]
+                                    for s in range(repeat)]) * 1e3
+            paper = PAPER_FILTER_MS.get(int(n))
+            med = float(np.median(times))
+            rows.append({"n_particles": int(n), "median_ms": med, "p90_ms": float(np.percentile(times, 90)),
+                         "frames": int(times.size), "paper_ms": paper,
+                         "speedup_vs_paper": (paper / med) if paper else None})
+    finally:
+        if old is not None:
+            kernels.set_enabled(old)
+    return rows
+
+
+def plot_filter_latency(rows: Sequence[dict[str, Any]], path: Path, title: str = "") -> Path:
+    """Step latency against N_p, this machine (median, P90 band) beside the paper's figure, log-log."""
+    from topobench.leaderboard.plots import _figure, _save
+
+    plt, fig = _figure(6.0, 4.2)
+    ax = fig.add_subplot(1, 1, 1)
+    n = [r["n_particles"] for r in rows]
+    ax.plot(n, [r["median_ms"] for r in rows], "o-", color="tab:blue", label="topobench, median")
+    ax.fill_between(n, [r["median_ms"] for r in rows], [r["p90_ms"] for r in rows], color="tab:blue", alpha=0.2,
+                    label="topobench, median–P90")
+    pn = [r["n_particles"] for r in rows if r["paper_ms"]]
+    ax.plot(pn, [r["paper_ms"] for r in rows if r["paper_ms"]], "s--", color="0.4",
+            label="paper (fig:particle_count_tradeoff)")
+    for r in rows:
+        if r["speedup_vs_paper"]:
+            ax.annotate(f"{r['speedup_vs_paper']:.0f}×", (r["n_particles"], r["median_ms"]), textcoords="offset points",
+                        xytext=(4, -12), fontsize=8, color="tab:blue")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("particles N_p")
+    ax.set_ylabel("particle-filter latency [ms/step]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(plt, fig, path)
+
+
+class _TimedFF3D:
+    """An FF3D model whose ``infer`` calls are timed (the model's own work, without the harness's cache)."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.name, self.input_size = model.name, model.input_size
+        self.frame = -1                              # set by the caller: the query frame being processed
+        self.times: list[tuple[int, float]] = []
+
+    @property
+    def fingerprint(self) -> Any:
+        return self.model.fingerprint
+
+    def infer(self, images, intrinsics=None):
+        t0 = time.perf_counter()
+        try:
+            return self.model.infer(images, intrinsics)
+        finally:
+            self.times.append((self.frame, time.perf_counter() - t0))
+
+    def __getattr__(self, name: str) -> Any:   # clear_cache, device, ... of the wrapped model
+        return getattr(self.model, name)
+
+
+#: The per-frame split of ``bench perf frame``: (column, the stage timers it sums).
+FRAME_SPLIT = (("decode", ("decode",)), ("references", ("references",)), ("filter", ("filter",)),
+               ("alignment", ("alignment",)))
+
+
+def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset: str, query: str, seed: int,
+                  cache: Any, sets: dict[str, str] | None = None) -> list[dict[str, Any]]:
+    """Each method's online time per query frame on one run, split into the FF3D model call, the FF3D cache
+    (image hashing, lookup), image decode/resize, references, filter, alignment and the rest (the harness loop
+    and whatever no stage times: the wall time of a frame's cycle minus its stages). Medians over the evaluated
+    frames [ms]; the FF3D call is 0 on frames the FF3D cache served."""
+    import tempfile
+
+    import numpy as np
+
+    from topobench.harness import runner as R
+    from topobench.harness.config import config_hash
+    from topobench.harness.registry import get_registry
+
+    reg = get_registry()
+    rows = []
+    for name in methods:
+        entry = reg.get("method", name)
+        spec = R.RunSpec(name, descriptor, ff3d, dataset, query,
+                         seed if getattr(entry.create(), "stochastic", True) else None, dict(sets or {}))
+        res = R.Resolved(spec, reg)
+        objects: dict[Any, Any] = {}
+        proxy = None
+        if "ff3d" in res.entries:
+            proxy = _TimedFF3D(res.entries["ff3d"].create(**res.overrides["ff3d"]))
+            objects[("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))] = proxy
+        stamps: list[float] = []
+        orig = R.query_stream
+
+        def stream(*a, _orig=orig, _proxy=proxy, _stamps=stamps, **k):
+            for q in _orig(*a, **k):
+                _stamps.append(time.perf_counter())
+                if _proxy is not None:
+                    _proxy.frame = len(_stamps) - 1
+                yield q
+            _stamps.append(time.perf_counter())
+
+        R.query_stream = stream
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                result = R.execute_run(spec, out_dir=Path(tmp), cache=cache, rerun=True, objects=objects)
+        finally:
+            R.query_stream = orig
+        fr = result.frames
+        n = len(fr)
+        lat = {c[len("latency_"):-3]: fr[c].fillna(0.0).to_numpy() for c in fr if c.startswith("latency_")}
+        zero = np.zeros(n)
+        wall = 1e3 * np.diff(np.asarray(stamps))[:n]
+        model_ms = np.zeros(n)
+        for i, dt in (proxy.times if proxy is not None else []):
+            if 0 <= i < n:
+                model_ms[i] += 1e3 * dt
+        ff3d_stage = lat.get("ff3d", zero)
+        split = {"ff3d call": model_ms, "ff3d cache": np.maximum(ff3d_stage - model_ms, 0.0)}
+        for col, stages in FRAME_SPLIT:
+            split[col] = sum((lat.get(s, zero) for s in stages), zero)
+        known = set(lat) - {"ff3d", "descriptor"} - {s for _, st in FRAME_SPLIT for s in st}
+        split["other stages"] = sum((lat[s] for s in known), zero)
+        timed = sum(split.values(), zero)
+        split["rest"] = np.maximum(wall - timed, 0.0)
+        ev = np.arange(n) >= 1     # the first frame initialises
+        row = {"method": name, "frames": int(ev.sum()), "ff3d_cache_hits": result.timing.get("ff3d_cache_hits"),
+               "ff3d_calls": result.timing.get("ff3d_calls")}
+        row.update({k: float(np.median(v[ev])) for k, v in split.items()})
+        row["all but ff3d call"] = float(np.median((wall - model_ms)[ev]))
+        row["total"] = float(np.median(wall[ev]))
+        rows.append(row)
+    return rows
