@@ -8,11 +8,13 @@ the same key (several processes) never corrupt each other: the last rename wins 
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import io
 import json
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -20,7 +22,70 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Cache", "default_cache_dir", "hash_bytes", "hash_file", "key_of"]
+__all__ = ["Cache", "default_cache_dir", "hash_bytes", "hash_file", "key_of", "KNOWN_KINDS", "FILES_NAME"]
+
+#: The kinds of entries topobench itself stores (``bench cache clear --kind`` accepts these and any other
+#: kind a plugin has created under the cache root).
+KNOWN_KINDS = ("descriptors", "descriptor_fit", "ff3d", "maps", "worlds")
+#: Inside a directory entry: every file's size and sha256, verified on read.
+FILES_NAME = ".files.json"
+#: Prefix of the directories of ``--no-cache`` builds in $TMPDIR; the creating process id follows, so that
+#: the next start can remove those of processes that died.
+NOCACHE_PREFIX = "topobench-nocache-"
+_NOCACHE_DIRS: list[Path] = []
+_REPORTED: set[tuple[str, str]] = set()
+
+
+def _remove_nocache_dirs() -> None:
+    while _NOCACHE_DIRS:
+        shutil.rmtree(_NOCACHE_DIRS.pop(), ignore_errors=True)
+
+
+atexit.register(_remove_nocache_dirs)
+
+
+def sweep_nocache_dirs() -> list[Path]:
+    """Remove ``--no-cache`` build directories in $TMPDIR whose process is gone (killed before its exit
+    handler ran); returns what was removed."""
+    removed = []
+    try:
+        entries = list(Path(tempfile.gettempdir()).glob(NOCACHE_PREFIX + "*"))
+    except OSError:
+        return removed
+    for p in entries:
+        pid_text = p.name[len(NOCACHE_PREFIX):].split("-", 1)[0]
+        if not pid_text.isdigit():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+            continue  # alive
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+        except OSError:  # alive, another user's
+            continue
+    return removed
+
+
+def _looks_like_kind(path: Path) -> bool:
+    """A directory laid out as a cache kind: its children are the two-hex-digit shards of the keys."""
+    try:
+        return all(c.is_dir() and len(c.name) == 2 and all(ch in "0123456789abcdef" for ch in c.name)
+                   for c in path.iterdir())
+    except OSError:
+        return False
+
+
+def _files_of(root: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for r, _, files in os.walk(root):
+        for f in files:
+            p = Path(r) / f
+            rel = p.relative_to(root).as_posix()
+            if rel in (".key", FILES_NAME) or rel.startswith(".sha256-stamp"):
+                continue
+            out[rel] = [p.stat().st_size, hash_file(p)]
+    return out
 
 
 def default_cache_dir() -> Path:
@@ -75,8 +140,9 @@ class Cache:
                 if str(data["__key__"]) != key:
                     raise ValueError("key mismatch")
                 out = {k: data[k] for k in data.files if k != "__key__"}
-        except Exception:  # noqa: BLE001 - corrupt entry: drop it and recompute
+        except Exception as exc:  # noqa: BLE001 - corrupt entry: drop it and recompute
             path.unlink(missing_ok=True)
+            self.report(kind, key, f"{type(exc).__name__}: {exc}")
             return None
         self.hits += 1
         return out
@@ -108,30 +174,67 @@ class Cache:
         return value
 
     # ------------------------------------------------------------------------------------- directories
+    @staticmethod
+    def report(kind: str, key: str, reason: str) -> None:
+        """Say once per process that a corrupt entry was dropped (it is recomputed)."""
+        if (kind, key) in _REPORTED:
+            return
+        _REPORTED.add((kind, key))
+        reason = " ".join(str(reason).split())[:160]
+        print(f"warning: cache: dropped a corrupt {kind} entry {key[:16]} ({reason}); recomputing it",
+              file=sys.stderr)
+
+    def drop_dir(self, kind: str, key: str, reason: str) -> None:
+        """Remove a directory entry found corrupt by its reader (e.g. a map that does not load)."""
+        path = self._path(kind, key, "")
+        if path.exists():
+            shutil.rmtree(path, ignore_errors=True)
+        self.report(kind, key, reason)
+
     def get_dir(self, kind: str, key: str) -> Path | None:
+        """The entry's directory after checking its key and every file's size and sha256 (a stamp file makes
+        later checks one ``stat`` per file); a corrupt entry is dropped, reported and ``None`` returned."""
         if not self.enabled or self.overwrite:
             return None
         path = self._path(kind, key, "")
         marker = path / ".key"
         if not marker.exists():
             return None
-        if marker.read_text() != key:
-            shutil.rmtree(path, ignore_errors=True)
+        problem = None
+        try:
+            if marker.read_text() != key:
+                problem = "key mismatch"
+            elif (path / FILES_NAME).exists():
+                from topobench.harness.integrity import verified_hashes
+
+                want = json.loads((path / FILES_NAME).read_text())
+                got, _ = verified_hashes(path, list(want))
+                for rel, (size, sha) in want.items():
+                    if (path / rel).stat().st_size != size or got[rel] != sha:
+                        problem = f"{rel} changed or truncated"
+                        break
+        except (OSError, ValueError, TypeError, KeyError, RecursionError) as exc:
+            problem = f"{type(exc).__name__}: {exc}"
+        if problem is not None:
+            self.drop_dir(kind, key, problem)
             return None
         self.hits += 1
         return path
 
     def put_dir(self, kind: str, key: str, fill: Callable[[Path], None]) -> Path:
-        """Create a directory entry by calling ``fill(tmpdir)``, then publish it atomically."""
+        """Create a directory entry by calling ``fill(tmpdir)``, then publish it atomically. With the cache
+        disabled the directory is temporary: removed at exit (or, after a kill, by the next start)."""
         path = self._path(kind, key, "")
         if not self.enabled:
-            tmp = Path(tempfile.mkdtemp(prefix="topobench-nocache-"))
+            tmp = Path(tempfile.mkdtemp(prefix=f"{NOCACHE_PREFIX}{os.getpid()}-"))
+            _NOCACHE_DIRS.append(tmp)
             fill(tmp)
             return tmp
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=path.parent))
         try:
             fill(tmp)
+            (tmp / FILES_NAME).write_text(json.dumps(_files_of(tmp)))
             (tmp / ".key").write_text(key)
             if path.exists():
                 shutil.rmtree(path, ignore_errors=True)
@@ -145,20 +248,72 @@ class Cache:
         self.misses += 1
         return path
 
+    @staticmethod
+    def release(path: Path) -> None:
+        """Remove a ``--no-cache`` build directory once its reader is done with it (cache entries stay)."""
+        p = Path(path)
+        if p in _NOCACHE_DIRS:
+            _NOCACHE_DIRS.remove(p)
+            shutil.rmtree(p, ignore_errors=True)
+
     def info(self) -> dict[str, dict[str, int]]:
         out: dict[str, dict[str, int]] = {}
         if not self.root.exists():
             return out
-        for kind in sorted(p for p in self.root.iterdir() if p.is_dir()):
+        if not self.root.is_dir():
+            from topobench.harness.errors import UserError
+
+            raise UserError(f"cache directory {self.root} is not a directory")
+        try:
+            kinds = sorted(p for p in self.root.iterdir() if p.is_dir())
+        except OSError as exc:
+            from topobench.harness.errors import UserError
+
+            raise UserError(f"cannot read the cache directory {self.root}: {exc.strerror or exc}") from None
+        for kind in kinds:
             n, size = 0, 0
             for r, _, files in os.walk(kind):
                 for f in files:
                     if f.endswith(".npz") or f == ".key":
                         n += 1
-                    size += os.path.getsize(os.path.join(r, f))
+                    try:
+                        size += os.path.getsize(os.path.join(r, f))
+                    except OSError:
+                        pass
             out[kind.name] = {"entries": n, "bytes": size}
         return out
 
-    def clear(self, kind: str | None = None) -> None:
-        target = self.root / kind if kind else self.root
-        shutil.rmtree(target, ignore_errors=True)
+    def kinds(self) -> list[str]:
+        """The kinds ``clear`` accepts: :data:`KNOWN_KINDS` and the kinds present under the root."""
+        present = []
+        if self.root.is_dir():
+            for p in self.root.iterdir():
+                if p.is_dir() and not p.is_symlink() and not p.name.startswith(".") and _looks_like_kind(p):
+                    present.append(p.name)
+        return sorted(set(KNOWN_KINDS) | set(present))
+
+    def clear(self, kind: str | None = None) -> Path:
+        """Delete every entry, or those of one ``kind`` (a name from :meth:`kinds`, never a path); returns
+        what was removed."""
+        from topobench.harness.errors import UserError
+
+        if self.root.exists() and not self.root.is_dir():
+            raise UserError(f"cache directory {self.root} is not a directory")
+        if kind is not None:
+            kinds = self.kinds()
+            if kind not in kinds:
+                import difflib
+
+                close = difflib.get_close_matches(kind, kinds, n=2, cutoff=0.5)
+                hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+                raise UserError(f"--kind {kind!r}: not a cache kind.{hint} Kinds: {', '.join(kinds)}.")
+        targets = [self.root / k for k in ([kind] if kind else self.kinds())]
+        for target in targets:
+            try:
+                if target.is_symlink():
+                    target.unlink()
+                elif target.exists():
+                    shutil.rmtree(target)
+            except OSError as exc:
+                raise UserError(f"cannot clear {target}: {exc.strerror or exc}") from None
+        return self.root / kind if kind else self.root

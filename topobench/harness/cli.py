@@ -57,10 +57,85 @@ class ProgressPrinter:
 
 
 def _seeds(text: str) -> list[int]:
+    from topobench.harness.validate import parse_seeds
+
+    return parse_seeds(text)
+
+
+def _workers(text: str) -> int:
+    if text == "auto":
+        return min(os.cpu_count() or 1, 4)
     try:
-        return [int(s) for s in text.split(",") if s.strip()]
+        workers = int(text)
     except ValueError:
-        raise UserError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1,2") from None
+        raise UserError(f"--workers {text!r}: expected an integer ≥ 1 or 'auto'") from None
+    if workers < 1:
+        raise UserError(f"--workers {text!r}: expected an integer ≥ 1 or 'auto'")
+    return workers
+
+
+def _validate_run(args: argparse.Namespace, registry, variants: Sequence[dict[str, str]], progress
+                  ) -> tuple[list[str], list[str], list[str], list[str], list[int], dict[str, str]]:
+    """``bench run``'s validation pass, before any work: every error is one line (exit 2). Returns the
+    method, descriptor, FF3D and dataset lists, the seeds and the raw ``--set`` values."""
+    from topobench.harness import validate as V
+    from topobench.harness.config import PLUGIN_SECTIONS, parse_sets, resolve
+    from topobench.harness.grid import split_list
+    from topobench.harness.lifecycle import sweep_leftovers
+    from topobench.harness.runner import Resolved, RunSpec
+    from topobench.harness.scheduler import parse_gpus
+
+    lists = {}
+    for flag, kind in (("--method", "method"), ("--descriptor", "descriptor"), ("--ff3d", "ff3d"),
+                       ("--dataset", "dataset")):
+        text = getattr(args, kind)
+        lists[kind] = V.require_names(flag, text, split_list(text))
+        for name in lists[kind]:
+            registry.get(kind, name)
+    seeds = _seeds(args.seeds)
+    if getattr(args, "retries", 1) < 0:
+        raise UserError(f"--retries {args.retries}: expected an integer ≥ 0")
+    _workers(args.workers)
+    if args.ray_address:
+        from topobench.harness.ray_executor import check_address
+
+        check_address(args.ray_address)
+    parse_gpus(args.gpus)
+    sets = parse_sets(args.set or [])
+    core_sets = {k: v for k, v in sets.items() if k.split(".")[0] not in PLUGIN_SECTIONS}
+    resolve(core_sets)
+    for variant in variants:   # the values of a sweep (bench ablation --values)
+        if variant:
+            try:
+                resolve({**core_sets, **variant})
+            except UserError as exc:
+                raise UserError(f"sweep value: {exc}") from None
+    if args.data_root:
+        sets.setdefault("dataset.data_root", args.data_root)
+    queries = split_list(args.query)
+    m, d, f = lists["method"][0], lists["descriptor"][0], lists["ff3d"][0]
+    for name in dict.fromkeys(lists["dataset"]):  # dataset keys and query names, without loading any data
+        res = Resolved(RunSpec(m, d, f, name, "", 0, sets), registry)
+        for section, entry in res.entries.items():
+            V.check_plugin_conf(section, entry.name, entry.load(), res.plugin_conf[section])
+        if not args.show_config:
+            try:
+                ds = res.entries["dataset"].create(**res.overrides["dataset"])
+            except ValueError as exc:
+                raise UserError(f"--dataset {name}: {exc}") from None
+            known = getattr(ds, "query_names", None)
+            known = known() if callable(known) else known
+            if queries and known is not None:
+                V.check_names("--query", queries, known, f"a query of dataset {name}")
+    if not args.show_config:
+        V.writable_dir(Path(args.out), "--out")
+        if not args.no_cache:
+            from topobench.harness.cache import Cache
+
+            V.writable_dir(Cache(Path(args.cache_dir) if args.cache_dir else None).root, "--cache-dir")
+        for p in sweep_leftovers(Path(args.out)):
+            progress.line(f"removed a leftover of a killed process: {p}")
+    return lists["method"], lists["descriptor"], lists["ff3d"], lists["dataset"], seeds, sets
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -73,7 +148,7 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     """``bench run``'s body: the grid of ``args`` once per variant (extra ``--set`` values: a sweep), executed;
     returns (exit code, finished results)."""
     from topobench.harness.cache import Cache
-    from topobench.harness.config import PLUGIN_SECTIONS, format_config, parse_sets, resolve
+    from topobench.harness.config import format_config
     from topobench.harness.grid import expand_grid, split_list
     from topobench.harness.registry import get_registry
     from topobench.harness.results import iter_results
@@ -81,21 +156,19 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     from topobench.harness.scheduler import parse_gpus, run_grid
 
     registry = get_registry()
-    if args.ray_address:  # fail fast, before any dataset work
-        from topobench.harness.ray_executor import check_address
-
-        check_address(args.ray_address)
-    gpus = parse_gpus(args.gpus)  # fail fast, before any dataset work
-    sets = parse_sets(args.set or [])
-    resolve({k: v for k, v in sets.items() if k.split(".")[0] not in PLUGIN_SECTIONS})  # fail fast
-    if args.data_root:
-        sets.setdefault("dataset.data_root", args.data_root)
-    methods, descs = split_list(args.method), split_list(args.descriptor)
-    ff3ds, datasets = split_list(args.ff3d), split_list(args.dataset)
+    progress = ProgressPrinter(quiet=args.quiet)
+    # one validation pass before any work (no world generated, no model loaded): names, seeds, config values
+    # and their ranges, sweep values, output directories
+    methods, descs, ff3ds, datasets, seeds, sets = _validate_run(args, registry, variants, progress)
     if args.show_config:
         res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], datasets[0], "", 0, sets), registry)
-        print(format_config(res.core, res.plugin_conf))
+        specs_of = {k: getattr(e.load(), "conf_specs", {}) or {} for k, e in res.entries.items()}
+        print(format_config(res.core, res.plugin_conf, specs_of))
         return 0, []
+    gpus = parse_gpus(args.gpus)
+    if args.gpus == "auto" and not gpus:
+        progress.line("--gpus auto: no CUDA device found; running on the CPU")
+
     def check(kind: str, spec: RunSpec) -> None:
         res = Resolved(spec, registry)
         try:
@@ -108,7 +181,6 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     if any(getattr(registry.get("method", m).load(), "uses_ff3d", True) for m in methods):
         for f in dict.fromkeys(ff3ds):  # likewise an FF3D model without its package or weights, or a bad value
             check("ff3d", RunSpec(methods[0], descs[0], f, datasets[0], "", 0, sets))
-    progress = ProgressPrinter(quiet=args.quiet)
     datasets_cache: dict = {}
 
     def queries_of(name: str) -> list[str]:
@@ -123,7 +195,7 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     specs, seen = [], set()
     for variant in variants:
         for spec in expand_grid(registry, methods=methods, descriptors=descs, ff3ds=ff3ds, datasets=datasets,
-                                queries=split_list(args.query) or None, seeds=_seeds(args.seeds),
+                                queries=split_list(args.query) or None, seeds=seeds,
                                 sets={**sets, **variant}, dataset_factory=queries_of):
             key = (spec.label(), tuple(sorted(spec.sets.items())))
             if key not in seen:
@@ -132,14 +204,7 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     out = Path(args.out)
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
                   overwrite=args.overwrite)
-    if args.workers == "auto":
-        workers = min(os.cpu_count() or 1, 4)
-    else:
-        try:
-            workers = max(1, int(args.workers))
-        except ValueError:
-            raise UserError(f"--workers {args.workers!r}: expected a number or 'auto'") from None
-    workers = len(gpus) if gpus else workers
+    workers = len(gpus) if gpus else _workers(args.workers)
     progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root}; "
                   f"{'GPUs ' + ','.join(gpus) if gpus else str(workers) + ' worker(s)'})")
     t0 = time.perf_counter()
@@ -247,8 +312,10 @@ def cmd_ablation(args: argparse.Namespace) -> int:
                      "seeds 0-2)")
     if name in SWEEPS:
         key, values = SWEEPS[name]
-        if args.values:
+        if args.values is not None:
             values = [v.strip() for v in args.values.split(",") if v.strip()]
+            if not values:
+                raise UserError(f"--values {args.values!r}: expected a comma list of values for {key}")
             notes.append(f"reduced sweep: {key} in {', '.join(map(str, values))}")
         variants = [{key: str(v)} for v in values]
         field = f"config.core.{key}"
@@ -260,8 +327,15 @@ def cmd_ablation(args: argparse.Namespace) -> int:
             if e.kind == kind:
                 st = e.status_text()
                 (ready if st == "ready" else skipped).append((e.name, st))
-        if args.values:
-            ready = [(n, st) for n, st in ready if n in args.values.split(",")]
+        if args.values is not None:
+            from topobench.harness.grid import split_list
+            from topobench.harness.validate import check_names
+
+            wanted = split_list(args.values)
+            if not wanted:
+                raise UserError(f"--values {args.values!r}: expected a comma list of {kind} names")
+            check_names("--values", wanted, reg.names(kind), f"a registered {kind}")
+            ready = [(n, st) for n, st in ready if n in wanted]
         for n, st in skipped:
             notes.append(f"skipped {kind} {n}: {st}")
         if not ready:
@@ -457,9 +531,10 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    from topobench.harness.validate import output_file
     from topobench.leaderboard import plots
 
-    out = Path(args.output)
+    out = output_file(Path(args.output))
     kind = args.plot
     if kind == "trajectory":
         runs = _results(args.results, _where(args.where))
@@ -508,9 +583,23 @@ def _plot_map(args: argparse.Namespace, out: Path) -> Path:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from topobench.harness.validate import output_file
     from topobench.leaderboard.report import write_report
 
-    path = write_report(_results(args.results, _where(args.where)), Path(args.output), title=args.title)
+    out = output_file(Path(args.output))
+    files = out.parent / (out.stem + "_files")
+    if files.exists() and not files.is_dir():
+        raise UserError(f"-o {out}: its figure directory {files} exists and is not a directory")
+    runs = _results(args.results, _where(args.where))
+    existed = files.exists()
+    try:
+        path = write_report(runs, out, title=args.title)
+    except BaseException:
+        if not existed:  # leave nothing half-written behind
+            import shutil
+
+            shutil.rmtree(files, ignore_errors=True)
+        raise
     print(f"wrote {path} (figures in {path.parent / (path.stem + '_files')})")
     return 0
 
@@ -532,6 +621,10 @@ def cmd_cache(args: argparse.Namespace) -> int:
     from topobench.harness.cache import Cache
 
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None)
+    if cache.root.exists() and not cache.root.is_dir():
+        raise UserError(f"--cache-dir {cache.root}: exists and is not a directory")
+    if args.kind is not None and args.action != "clear":
+        raise UserError("--kind is for 'bench cache clear'")
     if args.action == "info":
         info = cache.info()
         print(f"cache: {cache.root}")
@@ -540,8 +633,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
         if not info:
             print("  (empty)")
     else:
-        cache.clear(args.kind)
-        print(f"cleared {cache.root / (args.kind or '')}")
+        print(f"cleared {cache.clear(args.kind)}")
     return 0
 
 
@@ -740,17 +832,23 @@ def cmd_world_preview(args: argparse.Namespace) -> int:
     from topobench.datasets.synthetic.preview import preview
     from topobench.harness.config import parse_sets
     from topobench.harness.registry import get_registry
+    from topobench.harness.validate import check_plugin_conf, output_file
 
+    out = output_file(Path(args.output))
     reg = get_registry()
     entry = reg.get("dataset", args.dataset)
     sets = parse_sets(args.set or [])
     from topobench.harness.config import resolve
 
     _, plugin = resolve(sets, {"dataset": entry.default_conf()})
-    ds = entry.create(**plugin["dataset"])
+    check_plugin_conf("dataset", entry.name, entry.load(), {**entry.default_conf(), **plugin["dataset"]})
+    try:
+        ds = entry.create(**plugin["dataset"])
+    except ValueError as exc:
+        raise UserError(f"--dataset {args.dataset}: {exc}") from None
     if not hasattr(ds, "world"):
         raise UserError(f"dataset {args.dataset!r} is not a synthetic world")
-    path = preview(ds, Path(args.output))
+    path = preview(ds, out)
     print(f"wrote {path}")
     return 0
 
@@ -952,6 +1050,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    from topobench.harness.lifecycle import install
+
+    install()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -962,11 +1063,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         if debug:
             traceback.print_exc()
-        print(f"bench: error: {exc}", file=sys.stderr)
+        print(f"bench: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("bench: interrupted", file=sys.stderr)
         return 130
+    except BaseException as exc:  # noqa: BLE001 - one line for the user; --debug shows the traceback
+        from topobench.harness.lifecycle import interrupted
+
+        if interrupted():  # a worker died of the same Ctrl-C (a broken pool): the interrupt is what happened
+            print("bench: interrupted", file=sys.stderr)
+            return 130
+        if isinstance(exc, SystemExit):
+            raise
+        if debug:
+            traceback.print_exc()
+        if isinstance(exc, OSError):  # the file system said no (permissions, full disk, a file for a directory)
+            where = f": {exc.filename}" if exc.filename else ""
+            print(f"bench: error: {exc.strerror or exc}{where}", file=sys.stderr)
+            return 2
+        print(f"bench: internal error: {type(exc).__name__}: {_one_line(exc)} (rerun with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":

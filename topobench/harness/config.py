@@ -160,6 +160,9 @@ def resolve(sets: Mapping[str, str], plugin_confs: Mapping[str, Mapping[str, Any
         if key in CHOICES and value not in CHOICES[key]:
             raise UserError(f"--set {key}={raw}: expected one of {', '.join(CHOICES[key])}")
         core[section][name] = value
+    from topobench.harness.validate import check_core
+
+    check_core(core, {k: v for k, v in sets.items() if k.partition(".")[0] not in PLUGIN_SECTIONS})
     return core, plugin
 
 
@@ -169,8 +172,17 @@ def config_hash(obj: Any, n: int = 12) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:n]
 
 
-def format_config(core: Mapping[str, Any], plugin: Mapping[str, Mapping[str, Any]] | None = None) -> str:
-    lines = [f"{k} = {v!r}" + (f"    # {NOTES[k]}" if k in NOTES else "") for k, v in flatten(core).items()]
+def format_config(core: Mapping[str, Any], plugin: Mapping[str, Mapping[str, Any]] | None = None,
+                  plugin_specs: Mapping[str, Mapping[str, Any]] | None = None) -> str:
+    """``key = value    # allowed range; note`` per key (the ranges of :mod:`topobench.harness.validate`)."""
+    from topobench.harness.validate import describe
+
+    def line(key: str, value: Any, allowed: str) -> str:
+        notes = [n for n in (allowed, NOTES.get(key, "")) if n]
+        return f"{key} = {value!r}" + (f"    # {'; '.join(notes)}" if notes else "")
+
+    lines = [line(k, v, describe(k)) for k, v in flatten(core).items()]
     for section, conf in (plugin or {}).items():
-        lines += [f"{section}.{k} = {v!r}" for k, v in conf.items()]
+        specs = (plugin_specs or {}).get(section, {})
+        lines += [line(f"{section}.{k}", v, specs[k].allowed() if k in specs else "") for k, v in conf.items()]
     return "\n".join(lines)

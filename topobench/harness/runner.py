@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
-import os
 import platform
 import socket
 import subprocess
@@ -20,10 +19,11 @@ import pandas as pd
 
 from topobench import __version__
 from topobench.geometry import se2
-from topobench.harness.cache import Cache, hash_file, key_of
+from topobench.harness.cache import Cache, key_of
 from topobench.harness.cached import CachedFF3D
 from topobench.harness.config import config_hash, resolve
 from topobench.harness.errors import UserError
+from topobench.harness.integrity import file_sha256
 from topobench.harness.metrics import pose_errors, summarize
 from topobench.harness.registry import Registry, get_registry
 from topobench.harness.results import RunResult, find_existing, make_run, read_result, write_result
@@ -52,17 +52,10 @@ class RunSpec:
         return f"{self.method} / {self.descriptor} / {self.ff3d or '-'} / {self.dataset}:{self.query} / {seed}"
 
 
-_HASHES: dict[tuple[str, float, int], str] = {}
-
-
 def image_hash(path: Path) -> str:
-    """sha256 of an image file, memoised by (path, mtime, size) within the process."""
-    st = os.stat(path)
-    k = (os.fspath(path), st.st_mtime, st.st_size)
-    h = _HASHES.get(k)
-    if h is None:
-        h = _HASHES[k] = hash_file(path)
-    return h
+    """sha256 of an image file, memoised by (path, size, mtime, ctime, inode) within the process; a dataset
+    that verified its images on load (:mod:`topobench.harness.integrity`) has filled the memo already."""
+    return file_sha256(path)
 
 
 def frame_keys(seq: Sequence) -> list[str]:
@@ -249,18 +242,28 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
                      [k for s in map_seqs for k in frame_keys(s)],
                      hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest())
     t0 = time.perf_counter()
-    map_dir = cache.get_dir("maps", map_key)
-    if map_dir is None:
+
+    def build() -> Path:
         map_context = MethodContext(descriptor=descriptor, ff3d=ff3d, rng=np.random.default_rng(0),
                                     config=res.core, cache=cache, timer=StageTimer(), dataset=dataset,
                                     map_intrinsics=dataset.intrinsics)
         built = method.build_map(map_seqs, map_desc, map_context)
-        map_dir = cache.put_dir("maps", map_key, built.save)
+        return cache.put_dir("maps", map_key, built.save)
+
+    map_dir = cache.get_dir("maps", map_key)
+    if map_dir is None:
+        map_dir = build()
     map_build_s = time.perf_counter() - t0
     if map_only:
         return map_dir
-    size = method.map_type.size_bytes(map_dir)
-    deployable = method.map_type.load(map_dir)
+    try:  # an entry that passes the file check but does not load (e.g. written by an older topobench) heals too
+        size, deployable = method.map_type.size_bytes(map_dir), method.map_type.load(map_dir)
+    except Exception as exc:  # noqa: BLE001 - a corrupt cache entry: drop, report once, rebuild
+        if not cache.enabled:
+            raise
+        cache.drop_dir("maps", map_key, f"{type(exc).__name__}: {exc}")
+        map_dir = build()
+        size, deployable = method.map_type.size_bytes(map_dir), method.map_type.load(map_dir)
 
     gt = {f.index: f.pose for f in query.frames}
     ts = {f.index: f.timestamp for f in query.frames}
@@ -278,6 +281,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         rows.append(row)
         if progress:
             progress(f"localize {spec.method} {spec.query}", k + 1, n_eval)
+    Cache.release(map_dir)  # a --no-cache build is not kept
     frames = pd.DataFrame(rows)
     if frames.empty:
         raise UserError(f"method {spec.method!r} produced no estimates for {spec.query!r}")

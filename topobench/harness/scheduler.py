@@ -51,8 +51,11 @@ def parse_gpus(text: str | None) -> list[str]:
 _STATE: dict[str, Any] = {}
 
 
-def _init(cache_kw: dict[str, Any], threads: int = 1) -> None:
-    """Initialiser of the shared-stage pool's processes."""
+def _init(cache_kw: dict[str, Any], threads: int = 1, parent: int | None = None) -> None:
+    """Initialiser of the shared-stage pool's processes (they die with the parent; Ctrl-C is the parent's)."""
+    from topobench.harness.lifecycle import child_setup
+
+    child_setup(parent)
     _limit_threads(threads)
     _STATE["cache_kw"] = cache_kw
 
@@ -106,11 +109,14 @@ def _limit_threads(threads: int) -> None:
 
 
 def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, log: str, gpu: str | None,
-           threads: int = 1) -> None:
+           threads: int = 1, parent: int | None = None) -> None:
     """Entry point of a run's own process: output to its log file, status to ``<log>.json``."""
     import json
     import sys
 
+    from topobench.harness.lifecycle import child_setup
+
+    child_setup(parent)
     _limit_threads(threads)
     if gpu is not None:
         os.environ["CUDA_VISIBLE_DEVICES"] = gpu
@@ -196,10 +202,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     """Run the grid, each run in a process of its own (a crash fails that run alone, then it is retried up
     to ``retries`` times); at most one run per GPU (``gpus``, pinned with ``CUDA_VISIBLE_DEVICES``) or
     ``workers`` runs at once. Returns the finished results and the failures with their log files."""
-    import json
     import multiprocessing as mp
-
-    from topobench.harness.results import read_result
 
     n = len(gpus) if gpus else max(1, workers)
     threads = max(1, (os.cpu_count() or 1) // n)
@@ -212,26 +215,22 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     report.done, todo = finished_runs(specs, out_dir, rerun, line)
     n_skipped = len(report.done)
 
-    # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, in parallel
+    # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, then the
+    # deployable maps, in parallel; a task whose worker process died is retried like a run (``retries``)
     fits, seqs, maps = shared_stage_specs([specs[i] for i in todo], datasets)
     t0 = time.perf_counter()
     if fits:
-        with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=(cache_kw, threads)) as ex:
-            list(ex.map(_prepare_fit, fits))
-            jobs = {ex.submit(_prepare_descriptors, s, name): f"{s.descriptor} {name}" for s, name in seqs}
-            for k, j in enumerate(as_completed(jobs), 1):
-                j.result()
-                line(f"  shared stage: descriptors of {jobs[j]} ready ({k}/{len(jobs)}, "
-                     f"{time.perf_counter() - t0:.0f} s)")
-            # deployable maps, once per (method, descriptor, FF3D, dataset, config), in parallel
-            jobs = {ex.submit(_prepare_map, s, str(out_dir)): f"{s.method} / {s.descriptor} / {s.ff3d or '-'}"
-                    for s in maps}
-            for k, j in enumerate(as_completed(jobs), 1):
-                try:
-                    j.result()
-                    line(f"  shared stage: map of {jobs[j]} ready ({k}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)")
-                except Exception as exc:  # noqa: BLE001 - the run itself will fail with its own log
-                    line(f"  map stage failed ({type(exc).__name__}: {exc}); its runs will report it")
+        pool_args = {"mp_context": ctx, "initializer": _init, "initargs": (cache_kw, threads, os.getpid())}
+        stages = [("descriptor state", [(_prepare_fit, (s,), f"{s.descriptor} on {s.dataset}") for s in fits]),
+                  ("descriptors", [(_prepare_descriptors, (s, name), f"{s.descriptor} {name}") for s, name in seqs]),
+                  ("map", [(_prepare_map, (s, str(out_dir)), f"{s.method} / {s.descriptor} / {s.ff3d or '-'}")
+                           for s in maps])]
+        pool = _Pool(n, pool_args)
+        try:
+            for stage, tasks in stages:
+                run_shared_stage(stage, tasks, pool, retries, line, t0)
+        finally:
+            pool.close()
         line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")
 
     queue = costliest_first(specs, todo)
@@ -239,6 +238,25 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     free_gpus = list(gpus)
     running: dict[int, tuple[Any, str, str | None]] = {}
     started = time.perf_counter()
+    try:
+        _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, out_dir, cache_kw, rerun, threads,
+                   retries, line, report, n_skipped, started)
+    except BaseException:  # Ctrl-C or an error here: no run process outlives the grid
+        for proc, _, _ in running.values():
+            proc.kill()
+        for proc, _, _ in running.values():
+            proc.join(5)
+        raise
+    return report
+
+
+def _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, out_dir, cache_kw, rerun, threads,
+               retries, line, report, n_skipped, started) -> None:
+    """The run loop of :func:`run_grid`: start up to ``n`` run processes, collect them, retry the crashed."""
+    import json
+
+    from topobench.harness.results import read_result
+
     while queue or running:
         while queue and len(running) < n:
             i = queue.pop(0)
@@ -246,8 +264,8 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
             gpu = free_gpus.pop(0) if gpus else None
             log = str(logs / f"{log_name(s)}.log")
             Path(log + ".json").unlink(missing_ok=True)
-            proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu, threads),
-                               daemon=False)
+            proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu, threads,
+                                                    os.getpid()), daemon=False)
             proc.start()
             running[i] = (proc, log, gpu)
         time.sleep(0.05)
@@ -277,4 +295,89 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
                 continue
             report.failed.append((s, status["error"], Path(log)))
             line(f"  FAILED {s.label()}: {status['error']} (log: {log})")
-    return report
+
+
+class _Pool:
+    """One process pool for the shared stages, rebuilt after a worker died (a broken pool)."""
+
+    def __init__(self, workers: int, kwargs: dict[str, Any]) -> None:
+        self.workers, self.kwargs, self.ex = workers, kwargs, None
+
+    def get(self) -> ProcessPoolExecutor:
+        if self.ex is None:
+            self.ex = ProcessPoolExecutor(self.workers, **self.kwargs)
+        return self.ex
+
+    def kill(self) -> None:
+        if self.ex is not None:
+            _kill_pool(self.ex)
+            self.ex = None
+
+    def close(self) -> None:
+        if self.ex is not None:
+            self.ex.shutdown(wait=True)
+            self.ex = None
+
+
+def run_shared_stage(stage: str, tasks: Sequence[tuple[Callable[..., None], tuple, str]], pool: _Pool,
+                     retries: int, line: Callable[[str], None], t0: float) -> list[str]:
+    """Run one shared stage's tasks ``(function, args, label)`` in a process pool. A task whose worker died
+    (killed, out of memory: the pool breaks) is retried in a fresh pool up to ``retries`` times; a task that
+    raises is reported and left to its runs, which then fail with their own log. Returns the failed labels."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    attempts = {i: 0 for i in range(len(tasks))}
+    todo = list(range(len(tasks)))
+    failed: list[str] = []
+    done = 0
+    while todo:
+        crashed: list[int] = []
+        ex = pool.get()
+        try:
+            jobs = {ex.submit(tasks[i][0], *tasks[i][1]): i for i in todo}
+            for j in as_completed(jobs):
+                i = jobs[j]
+                label = tasks[i][2]
+                try:
+                    j.result()
+                    done += 1
+                    line(f"  shared stage: {stage} of {label} ready ({done}/{len(tasks)}, "
+                         f"{time.perf_counter() - t0:.0f} s)")
+                except BrokenProcessPool:
+                    crashed.append(i)
+                except Exception as exc:  # noqa: BLE001 - the runs themselves will fail with their own log
+                    failed.append(label)
+                    line(f"  shared stage: {stage} of {label} failed ({type(exc).__name__}: {exc}); its runs "
+                         "will report it")
+        except BaseException:  # Ctrl-C: stop the pool's workers now, not after their tasks
+            pool.kill()
+            raise
+        if crashed:
+            pool.kill()
+        todo = []
+        for i in sorted(crashed):
+            attempts[i] += 1
+            if attempts[i] <= retries:
+                todo.append(i)
+            else:
+                failed.append(tasks[i][2])
+                line(f"  shared stage: {stage} of {tasks[i][2]} failed: its worker process died "
+                     f"{attempts[i]} time(s); its runs will report it")
+        if todo:
+            line(f"  shared stage: a worker process died; retrying {len(todo)} {stage} task(s)")
+    return failed
+
+
+def _kill_pool(ex: ProcessPoolExecutor) -> None:
+    procs = list(getattr(ex, "_processes", {}).values())
+    for p in procs:
+        try:
+            p.kill()
+        except (OSError, AttributeError):
+            pass
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.join(5)
+        except (OSError, AssertionError, AttributeError):
+            pass

@@ -1,0 +1,87 @@
+"""Content verification of input files, cheap enough to run in every process.
+
+The sha256 of a file is memoised per process and, across processes, in a small *stamp file* beside the
+files (``.sha256-stamp.json``): each entry records the file's size, mtime, ctime and inode with its hash,
+and is reused only while all four are unchanged (copying, truncating or rewriting a file changes its ctime,
+which no user-level tool can set back). A dataset load then costs one ``stat`` per image instead of
+reading every image (measured on the default indoor world, 2,457 PNGs / 219 MB: hashing all of them
+0.68 s, the stamp check 0.03 s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+from topobench.harness.cache import hash_file
+
+__all__ = ["file_sha256", "verified_hashes", "STAMP_NAME"]
+
+STAMP_NAME = ".sha256-stamp.json"
+
+_MEMO: dict[tuple[str, int, int, int, int], str] = {}
+
+
+def _sig(st: os.stat_result) -> tuple[int, int, int, int]:
+    return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """sha256 of a file, memoised within the process by (path, size, mtime, ctime, inode)."""
+    p = os.fspath(path)
+    k = (p, *_sig(os.stat(p)))
+    h = _MEMO.get(k)
+    if h is None:
+        h = _MEMO[k] = hash_file(p)
+    return h
+
+
+def verified_hashes(root: Path, rels: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """The sha256 of every file ``root/rel``, reusing the stamp file's entries whose stat signature still
+    matches (and recording the others in it when ``root`` is writable).
+
+    Returns ``(hashes, previous)``: ``previous`` holds, for files whose signature changed since they were
+    stamped, the hash they had then (to name what changed). A missing file raises ``FileNotFoundError``."""
+    root = Path(root)
+    stamp_path = root / STAMP_NAME
+    try:
+        stamp = json.loads(stamp_path.read_text())
+        if not isinstance(stamp, dict):
+            stamp = {}
+    except (OSError, ValueError, RecursionError):
+        stamp = {}
+    hashes: dict[str, str] = {}
+    previous: dict[str, str] = {}
+    changed = False
+    for rel in rels:
+        p = os.path.join(root, rel)
+        st = os.stat(p)
+        sig = list(_sig(st))
+        entry = stamp.get(rel)
+        if isinstance(entry, list) and len(entry) == 5 and entry[:4] == sig and isinstance(entry[4], str):
+            h = entry[4]
+            _MEMO[(p, *sig)] = h
+        else:
+            if isinstance(entry, list) and len(entry) == 5 and isinstance(entry[4], str):
+                previous[rel] = entry[4]
+            h = file_sha256(p)
+            stamp[rel] = [*sig, h]
+            changed = True
+        hashes[rel] = h
+    if changed:
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-stamp-", dir=root)
+            with os.fdopen(fd, "w") as fh:
+                json.dump(stamp, fh, separators=(",", ":"))
+            os.replace(tmp, stamp_path)
+        except OSError:  # a read-only copy of the data: verify every time, store nothing
+            Path(locals().get("tmp", root / ".none")).unlink(missing_ok=True)
+    return hashes, previous
+
+
+def forget(root: Path) -> None:
+    """Drop the stamp file of ``root`` (the files were replaced)."""
+    (Path(root) / STAMP_NAME).unlink(missing_ok=True)
