@@ -119,6 +119,10 @@ def test_bad_rows_and_files_are_skipped_with_a_count_printed(tmp_path, capsys):
 def test_bench_datasets_check(cold):
     root, _ = cold
     proc = run_bench("datasets", "check", "--dataset", "cold-aliasing", "--data-root", root)
+    # the fixture's images are 64×48, not the 640×480 the default intrinsics describe: check decodes and says so
+    assert proc.returncode == 0 and "image(s) not 640×480" in proc.stdout, proc.stderr
+    proc = run_bench("datasets", "check", "--dataset", "cold-aliasing", "--data-root", root,
+                     "--set", "dataset.width=64", "--set", "dataset.height=48")
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert "seq2_cloudy2" in out and "map" in out and "query" in out and "problems: none" in out

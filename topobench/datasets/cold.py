@@ -28,8 +28,10 @@ from topobench.datasets.common import (
     NamedSplitDataset,
     Problems,
     data_root,
+    inside_root,
     interpolate_poses,
     odometry_increments,
+    read_text,
 )
 from topobench.harness.errors import UserError
 from topobench.harness.specs import Frame, Sequence
@@ -62,7 +64,7 @@ def parse_image_name(name: str) -> tuple[float, np.ndarray] | None:
 def read_places(path: Path) -> dict[str, str]:
     """``localization/places.lst``: one ``<image file name> <label>`` per line (labels are opaque strings)."""
     out: dict[str, str] = {}
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         parts = line.split()
@@ -79,7 +81,7 @@ def read_odometry(path: Path, problems: Problems | None = None) -> tuple[np.ndar
     non-monotonic timestamps are skipped and counted in ``problems``.
     """
     rows = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         parts = line.split()
@@ -106,6 +108,9 @@ def read_odometry(path: Path, problems: Problems | None = None) -> tuple[np.ndar
             continue
         t_out.append(t)
         p_out.append((x, y, th))
+    if len(t_out) < 2:
+        raise DatasetFormatError(f"{path}: {len(t_out)} usable odometry row(s) of {len(rows)}; at least 2 are needed "
+                                 "to interpolate the motion between images")
     return np.array(t_out), np.array(p_out).reshape(-1, 3)
 
 
@@ -136,11 +141,13 @@ class ColdDataset(NamedSplitDataset):
         fy = height / 2 / np.tan(np.radians(vfov_deg) / 2)
         self.K = np.array([[fx, 0, width / 2], [0, fy, height / 2], [0, 0, 1.0]])
         self.problems: dict[str, Problems] = {}
+        self.image_size = (int(width), int(height))   # what the intrinsics describe (checked by datasets check)
 
     @cached_property
     def root(self) -> Path:
         root = data_root(self.name, self._root_conf, HINT)
-        return root / self.lab if (root / self.lab).is_dir() else root
+        lab = inside_root(root, self.lab, "cold: dataset.lab")
+        return lab if lab.is_dir() else root
 
     def _folder(self, name: str) -> Path:
         want = SEQ_RE.search(name)

@@ -17,11 +17,31 @@ from topobench.harness.errors import UserError
 from topobench.harness.specs import Dataset, Sequence
 
 __all__ = ["NamedSplitDataset", "data_root", "data_status", "interpolate_poses",
-           "odometry_increments", "Problems", "DatasetFormatError"]
+           "odometry_increments", "Problems", "DatasetFormatError", "read_text", "inside_root"]
 
 
 class DatasetFormatError(UserError):
     """A dataset file that cannot be read as its native format (names the file and line)."""
+
+
+def read_text(path: Path) -> str:
+    """A dataset text file's content; a binary or non-UTF-8 file is a :class:`DatasetFormatError` naming it."""
+    data = Path(path).read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DatasetFormatError(f"{path}: not a text file (undecodable byte at offset {exc.start})") from None
+
+
+def inside_root(root: Path, sub: str | os.PathLike[str], what: str) -> Path:
+    """``root / sub``, refused unless it resolves inside ``root`` (a configured name such as
+    ``../elsewhere`` or an absolute path never reads outside the data root)."""
+    path = Path(root) / sub
+    base = Path(root).resolve()
+    target = path.resolve()
+    if target != base and base not in target.parents:
+        raise UserError(f"{what} {str(sub)!r} resolves to {target}, outside the data root {base}")
+    return path
 
 
 def data_status(name: str):
@@ -115,6 +135,10 @@ class NamedSplitDataset(Dataset):
 
     @cached_property
     def _sequences(self) -> dict[str, Sequence]:
+        for n in self.map_names + self.query_names:
+            if "/" in n or "\\" in n or n in (".", "..") or n != n.strip():
+                raise UserError(f"{self.name}: {n!r} is not a sequence name (a name inside the data root, not a "
+                                "path); see dataset.map_sequences / dataset.query_sequences")
         return {n: self.load_sequence(n) for n in dict.fromkeys(self.map_names + self.query_names)}
 
     def map_sequences(self) -> list[Sequence]:

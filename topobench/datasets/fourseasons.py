@@ -30,7 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from topobench.datasets.common import DatasetFormatError, NamedSplitDataset, Problems, data_root
+from topobench.datasets.common import (
+    DatasetFormatError,
+    NamedSplitDataset,
+    Problems,
+    data_root,
+    inside_root,
+    read_text,
+)
 from topobench.harness.errors import UserError
 from topobench.harness.specs import Frame, Sequence
 
@@ -72,7 +79,7 @@ def read_transformations(path: Path) -> dict[str, np.ndarray]:
     matrices), and ``# GNSS scale`` followed by one float. Parsed by block name; blank lines optional."""
     out: dict[str, np.ndarray] = {}
     name = None
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path).splitlines(), 1):
         s = line.strip()
         if not s:
             continue
@@ -99,7 +106,7 @@ def read_gnss_poses(path: Path) -> dict[int, tuple[np.ndarray, float]]:
     """``GNSSPoses.txt`` → {ns frame id: (camera-to-AS 4×4, scale)}; one ``#`` header line, comma separated,
     9 to 11 columns."""
     out: dict[int, tuple[np.ndarray, float]] = {}
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path).splitlines(), 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -120,7 +127,7 @@ def read_gnss_poses(path: Path) -> dict[int, tuple[np.ndarray, float]]:
 def read_times(path: Path) -> list[tuple[int, float]]:
     """``times.txt`` → [(ns frame id, seconds)], whitespace separated, no header."""
     out = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path).splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
@@ -136,7 +143,7 @@ def read_times(path: Path) -> list[tuple[int, float]]:
 def read_vio(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """``result.txt`` → (seconds (N,), camera-to-VIO-world 4×4 (N, 4, 4)), 8 whitespace-separated columns."""
     ts, Ts = [], []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         v = _floats(path, n, line, None, 8)
@@ -148,7 +155,7 @@ def read_vio(path: Path) -> tuple[np.ndarray, np.ndarray]:
 def read_calibration(path: Path) -> tuple[np.ndarray, tuple[int, int]]:
     """``undistorted_calib_0.txt`` (DSO style): ``Pinhole fx fy cx cy k1..k4`` / ``w h`` / mode / ``w h`` →
     (K, output size)."""
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    lines = [ln for ln in read_text(path).splitlines() if ln.strip()]
     if len(lines) < 4:
         raise DatasetFormatError(f"{path}: expected 4 lines (model, input size, mode, output size), got {len(lines)}")
     head = lines[0].split()
@@ -223,7 +230,7 @@ class FourSeasonsDataset(NamedSplitDataset):
         return np.linalg.inv(read_transformations(self._frames_enu)["transform_e_gpsw"])
 
     def load_sequence(self, date: str) -> Sequence:
-        rec = self.root / f"recording_{date}"
+        rec = inside_root(self.root, f"recording_{date}", "4seasons: recording")
         probs = Problems(date)
         if not rec.is_dir():
             found = sorted(p.name for p in self.root.glob("recording_*"))

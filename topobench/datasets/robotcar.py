@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -28,7 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from topobench.datasets.common import DatasetFormatError, NamedSplitDataset, Problems, data_root, interpolate_poses
+from topobench.datasets.common import (
+    DatasetFormatError,
+    NamedSplitDataset,
+    Problems,
+    data_root,
+    inside_root,
+    interpolate_poses,
+    read_text,
+)
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
 from topobench.harness.specs import Frame, Sequence
@@ -65,7 +74,7 @@ def read_lut(path: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarra
 
 def read_camera_model(path: Path) -> np.ndarray:
     """``models/stereo_narrow_left.txt``: first line ``fx fy cx cy`` → K."""
-    first = path.read_text().splitlines()[0].split()
+    first = read_text(path).splitlines()[0].split()
     try:
         fx, fy, cx, cy = (float(v) for v in first[:4])
     except ValueError:
@@ -84,7 +93,7 @@ def _se3(x, y, z, roll, pitch, yaw) -> np.ndarray:
 
 
 def read_extrinsics(path: Path) -> np.ndarray:
-    vals = path.read_text().split()
+    vals = read_text(path).split()
     if len(vals) != 6:
         raise DatasetFormatError(f"{path}: expected one line 'x y z roll pitch yaw', got {len(vals)} values")
     return _se3(*(float(v) for v in vals))
@@ -93,7 +102,7 @@ def read_extrinsics(path: Path) -> np.ndarray:
 def read_pose_csv(path: Path, problems: Problems | None = None) -> dict[str, np.ndarray]:
     """``rtk.csv`` / ``ins.csv`` parsed **by header name** (the two files' columns are shifted by
     ``ins_status``): timestamps as int64 µs, northing, easting, yaw (NED, clockwise from North), velocities."""
-    with open(path, newline="") as fh:
+    with io.StringIO(read_text(path), newline="") as fh:
         reader = csv.reader(fh)
         header = [h.strip() for h in next(reader, [])]
         missing = [c for c in POSE_COLUMNS if c not in header]
@@ -139,7 +148,7 @@ def rtk_yaw_offset(p: dict[str, np.ndarray], min_speed: float = 2.0) -> tuple[fl
 
 def read_vo(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """``vo/vo.csv`` → (source timestamps µs int64, planar steps (x, −y, −yaw) in the §0 FLU convention)."""
-    with open(path, newline="") as fh:
+    with io.StringIO(read_text(path), newline="") as fh:
         reader = csv.reader(fh)
         header = [h.strip() for h in next(reader, [])]
         need = ("source_timestamp", "x", "y", "yaw")
@@ -279,7 +288,7 @@ class RobotCarDataset(NamedSplitDataset):
 
     def _raw(self, date: str) -> dict[str, Any]:
         """One traversal, every frame with an image: µs timestamps, ENU camera poses, VO steps per interval."""
-        folder = self.root / date
+        folder = inside_root(self.root, date, "robotcar: traversal")
         probs = self.problems.setdefault(date, Problems(date))
         if not folder.is_dir():
             found = sorted(p.name for p in self.root.iterdir() if p.is_dir())
@@ -289,7 +298,7 @@ class RobotCarDataset(NamedSplitDataset):
             if not (folder / need).exists():
                 raise UserError(f"robotcar: {date}: missing {need} (looked in {folder}). {HINT}")
         ts_list = []
-        for n, line in enumerate((folder / "stereo.timestamps").read_text().splitlines(), 1):
+        for n, line in enumerate(read_text(folder / "stereo.timestamps").splitlines(), 1):
             parts = line.split()
             if not parts:
                 continue

@@ -650,9 +650,20 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     if args.data_root:
         sets["dataset.data_root"] = args.data_root
     _, plugin = resolve(sets, {"dataset": entry.default_conf()})
-    ds = entry.create(**plugin["dataset"])
+    from topobench.harness.validate import check_plugin_conf
+
+    check_plugin_conf("dataset", entry.name, entry.load(), {**entry.default_conf(), **plugin["dataset"]})
+    try:
+        ds = entry.create(**plugin["dataset"])
+        roles = (("map", ds.map_sequences()), ("query", ds.query_sequences()))
+    except UserError:
+        raise
+    except (ValueError, OSError, IndexError, KeyError, TypeError) as exc:  # a malformed file an adapter missed
+        raise UserError(f"dataset {args.dataset}: cannot be loaded: {type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:200]}") from None
     rows = []
-    for role, seqs in (("map", ds.map_sequences()), ("query", ds.query_sequences())):
+    image_problems = _check_images(ds, roles)
+    for role, seqs in roles:
         for s in seqs:
             p = s.poses
             length = float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
@@ -662,11 +673,44 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     print(tabulate(rows, headers=["sequence", "role", "frames", "time span [s]", "trajectory [m]"]))
     for note in getattr(ds, "notes", []):
         print(f"note: {note}")
-    problems = [line for p in getattr(ds, "problems", {}).values() for line in p.lines()]
+    problems = [line for p in getattr(ds, "problems", {}).values() for line in p.lines()] + image_problems
     print("problems: " + ("none" if not problems else f"{len(problems)}"))
     for line in problems:
         print(f"  {line}")
     return 0
+
+
+def _check_images(ds, roles) -> list[str]:
+    """Decode every image as a run will (``Frame.load_image``) and check its size: one size per dataset (its
+    declared ``image_size`` when it has one, else the most common); undecodable or differently sized images
+    are problems, one line per sequence and kind."""
+    from collections import Counter
+
+    want = getattr(ds, "image_size", None)
+    sizes: dict[str, dict] = {}
+    out: list[str] = []
+    for _, seqs in roles:
+        for s in seqs:
+            per: dict = {}
+            bad: list[str] = []
+            for f in s.frames:
+                try:
+                    img = f.load_image()
+                    per[f.image_path] = (int(img.shape[1]), int(img.shape[0]))
+                except Exception as exc:  # noqa: BLE001 - any undecodable file is a reported problem
+                    bad.append(f"{Path(f.image_path).name} ({type(exc).__name__})")
+            if bad:
+                out.append(f"{s.name}: {len(bad)} image(s) cannot be decoded (e.g. {bad[0]})")
+            sizes[s.name] = per
+    counts = Counter(v for per in sizes.values() for v in per.values())
+    if want is None and counts:
+        want = counts.most_common(1)[0][0]
+    for name, per in sizes.items():
+        wrong = [(p, v) for p, v in per.items() if v != tuple(want)]
+        if wrong:
+            p, v = wrong[0]
+            out.append(f"{name}: {len(wrong)} image(s) not {want[0]}×{want[1]} (e.g. {Path(p).name}: {v[0]}×{v[1]})")
+    return out
 
 
 def cmd_perf_ff3d(args: argparse.Namespace) -> int:

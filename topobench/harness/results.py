@@ -18,7 +18,7 @@ from topobench.harness.config import config_hash
 from topobench.harness.errors import UserError
 
 __all__ = ["SCHEMA_VERSION", "RunResult", "run_id", "write_result", "read_result", "iter_results", "pack_result",
-           "publish_result",
+           "publish_result", "read_frames", "FRAME_COLUMNS",
            "RUN_FIELDS", "METRIC_KEYS"]
 
 SCHEMA_VERSION = 1
@@ -58,10 +58,12 @@ class RunResult:
 
     @property
     def frames(self) -> pd.DataFrame:
+        """The per-frame table, validated: readable CSV with the numeric columns every reader uses (any other
+        file is a :class:`UserError` naming it)."""
         if self._frames is None:
             if self.path is None or not (self.path / "frames.csv").exists():
                 raise UserError(f"run {self.run_id} has no frames.csv")
-            self._frames = pd.read_csv(self.path / "frames.csv")
+            self._frames = read_frames(self.path / "frames.csv")
         return self._frames
 
     def to_json(self) -> dict[str, Any]:
@@ -157,16 +159,70 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
 
 
+FRAME_COLUMNS = ("index", "x", "y", "yaw", "gt_x", "gt_y", "gt_yaw", "e_p", "e_theta_deg")
+
+
+def read_frames(file: Path) -> pd.DataFrame:
+    """Read a run's ``frames.csv``; a binary, truncated or malformed table is one :class:`UserError`."""
+    try:
+        df = pd.read_csv(file)
+    except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise UserError(f"cannot read {file}: {type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
+    for c in FRAME_COLUMNS:
+        if c in df.columns and not pd.api.types.is_numeric_dtype(df[c]):
+            raise UserError(f"{file}: malformed frames table, column {c!r} is not numeric")
+    return df
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_types(file: Path, data: dict[str, Any]) -> None:
+    """Wrong types and non-finite metrics are malformed files, named with the offending key."""
+    import math
+
+    run = data["run"]
+    for k in ("method", "descriptor", "dataset", "query"):
+        if not isinstance(run[k], str):
+            raise UserError(f"{file}: malformed result, run.{k} is {type(run[k]).__name__}, expected a string")
+    if run["ff3d"] is not None and not isinstance(run["ff3d"], str):
+        raise UserError(f"{file}: malformed result, run.ff3d is {type(run['ff3d']).__name__}, expected a string")
+    if run["seed"] is not None and (not isinstance(run["seed"], int) or isinstance(run["seed"], bool)):
+        raise UserError(f"{file}: malformed result, run.seed is {run['seed']!r}, expected an integer or null")
+    if not isinstance(run["config"], dict) or not isinstance(run["config_hash"], str):
+        raise UserError(f"{file}: malformed result, run.config must be an object and run.config_hash a string")
+    for k, v in data["metrics"].items():
+        if v is None:
+            continue
+        if not _number(v):
+            raise UserError(f"{file}: malformed result, metrics.{k} is {v!r}, expected a number")
+        if k in METRIC_KEYS and not math.isfinite(v):
+            raise UserError(f"{file}: malformed result, metrics.{k} is {v!r}, expected a finite number")
+    for k, v in data["timing"].items():
+        if v is not None and not _number(v):
+            raise UserError(f"{file}: malformed result, timing.{k} is {v!r}, expected a number")
+    if not isinstance(data.get("status", "ok"), str) or not isinstance(data.get("notes", []), list):
+        raise UserError(f"{file}: malformed result, status must be a string and notes a list")
+
+
 def read_result(path: Path) -> RunResult:
-    """Read and validate ``path/result.json`` (or a ``result.json`` path); errors are :class:`UserError`."""
+    """Read and validate ``path/result.json`` (or a ``result.json`` path); errors are :class:`UserError`:
+    unreadable, binary, too deeply nested, wrong types, non-finite metrics."""
     path = Path(path)
     file = path if path.name == "result.json" else path / "result.json"
     try:
-        data = json.loads(file.read_text())
+        data = json.loads(file.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise UserError(f"no result.json in {file.parent}") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"cannot read result file {file}: {exc}") from None
+    except IsADirectoryError:
+        raise UserError(f"cannot read result file {file}: it is a directory") from None
+    except UnicodeDecodeError:
+        raise UserError(f"cannot read result file {file}: not UTF-8 text (a binary file?)") from None
+    except RecursionError:
+        raise UserError(f"cannot read result file {file}: nested too deeply to be a result") from None
+    except (OSError, ValueError) as exc:
+        raise UserError(f"cannot read result file {file}: {' '.join(str(exc).split())[:160]}") from None
     if not isinstance(data, dict) or data.get("schema") != SCHEMA_VERSION:
         got = data.get("schema") if isinstance(data, dict) else None
         raise UserError(f"{file}: unsupported result schema {got!r} (this topobench reads schema {SCHEMA_VERSION})")
@@ -176,6 +232,7 @@ def read_result(path: Path) -> RunResult:
     missing = [k for k in RUN_FIELDS if k not in data["run"]]
     if missing:
         raise UserError(f"{file}: malformed result, run lacks {', '.join(missing)}")
+    _check_types(file, data)
     return RunResult(data["run"], data["metrics"], data["timing"], data["provenance"],
                      data.get("status", "ok"), list(data.get("notes", [])), file.parent)
 
@@ -186,10 +243,19 @@ def iter_results(*roots: Path) -> Iterator[RunResult]:
         root = Path(root)
         if not root.exists():
             raise UserError(f"results directory {root} does not exist")
+        if root.is_file():
+            if root.name == "result.json":
+                yield read_result(root)
+                continue
+            raise UserError(f"{root} is a file; give a results directory, a run directory or a result.json")
         if (root / "result.json").exists():
             yield read_result(root)
             continue
-        for child in sorted(root.iterdir()):
+        try:
+            children = sorted(root.iterdir())
+        except OSError as exc:
+            raise UserError(f"cannot read the results directory {root}: {exc.strerror or exc}") from None
+        for child in children:
             if child.is_dir() and not child.name.startswith(".") and (child / "result.json").exists():
                 yield read_result(child)
 

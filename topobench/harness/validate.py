@@ -210,18 +210,19 @@ def writable_dir(path: Path, flag: str) -> Path:
 
 
 def output_file(path: Path, flag: str = "-o") -> Path:
-    """An output file path checked before any work: not a directory, its directory writable."""
+    """An output file path checked before any work: not a directory, its directory a writable one (created,
+    with its parents, when missing)."""
     path = Path(path)
     if path.is_dir():
-        raise UserError(f"{flag} {path}: is a directory; give a file name (e.g. {path / 'out.png'})")
+        raise UserError(f"{flag} {path}: is a directory; give a file name inside it")
     parent = path.parent if str(path.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UserError(f"{flag} {path}: {parent} is not a directory")
-    if not parent.exists():
-        raise UserError(f"{flag} {path}: the directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UserError(f"{flag} {path}: the directory {parent} is not writable")
+    for above in (parent, *parent.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise UserError(f"{flag} {path}: {above} is not a directory")
+            break
     try:
+        parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(prefix=".write-probe-", dir=parent):
             pass
     except OSError as exc:

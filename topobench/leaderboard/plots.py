@@ -57,6 +57,11 @@ def plot_trajectory(result: RunResult, path: Path, clip: float | None = None) ->
     """Estimate vs ground truth of one run, estimates coloured by position error (clipped at ``clip``,
     default 4 × the dataset's position tolerance)."""
     f = _evaluated(result)
+    missing = [c for c in ("x", "y", "gt_x", "gt_y") if c not in f]
+    if missing:
+        from topobench.harness.errors import UserError
+
+        raise UserError(f"{result.path}/frames.csv: malformed frames table, missing column(s) {', '.join(missing)}")
     r_tol = float(result.metrics.get("tolerance_r", 0.5))
     clip = clip or 4 * r_tol
     plt, fig = _figure()

@@ -48,10 +48,19 @@ def _failed_pct(row: dict) -> float:
 
 
 def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
+    """One flat row per finished run; a run lacking one of the leaderboard's metrics is a named warning (its
+    cell shows "–")."""
+    import sys
+
+    from topobench.harness.results import METRIC_KEYS
+
     rows = []
     for r in results:
         if r.status != "ok":
             continue
+        lacks = [k for k in METRIC_KEYS if r.metrics.get(k) is None]
+        if lacks:
+            print(f"warning: {r.path or r.run_id}: the result lacks {', '.join(lacks)} (shown as –)", file=sys.stderr)
         row = r.flat()
         row["latency_ms"], row["ff3d_ms"], row["ff3d_cache_hits"] = _latencies(row)
         row["ff3d_failed_pct"] = _failed_pct(row)
@@ -62,6 +71,9 @@ def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
     if not rows:
         raise UserError("no finished runs found in the given results")
     df = pd.DataFrame(rows)
+    for k in METRIC_KEYS:  # a metric no run has is a column of "–", not a crash
+        if k not in df:
+            df[k] = float("nan")
     _check_tolerances(df)
     return df
 

@@ -63,6 +63,11 @@ class SyntheticDataset(Dataset):
         self._root = Path(root) if root else None
         self._progress = progress
 
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) of every rendered image."""
+        return self.config.width, self.config.height
+
     def query_names(self) -> list[str]:
         """The query sequences' names, known without generating the world (checked before any work)."""
         return list(self.config.conditions)
