@@ -205,12 +205,18 @@ class Estimate:
 
 
 def directory_size(path: str | os.PathLike[str]) -> int:
-    """Total bytes of the regular files under ``path``."""
+    """Total bytes of the regular files under ``path``, without the cache's verification bookkeeping (each
+    file's checksum and the stamp of verified files: not part of what a deployed map needs)."""
     total = 0
     for root, _, files in os.walk(path):
         for f in files:
+            if f in _BOOKKEEPING or f.startswith(".tmp-stamp-"):
+                continue
             total += os.path.getsize(os.path.join(root, f))
     return total
+
+
+_BOOKKEEPING = frozenset({".files.json", ".sha256-stamp.json"})
 
 
 class DeployableMap(abc.ABC):
