@@ -321,50 +321,65 @@ class _Pool:
 
 def run_shared_stage(stage: str, tasks: Sequence[tuple[Callable[..., None], tuple, str]], pool: _Pool,
                      retries: int, line: Callable[[str], None], t0: float) -> list[str]:
-    """Run one shared stage's tasks ``(function, args, label)`` in a process pool. A task whose worker died
-    (killed, out of memory: the pool breaks) is retried in a fresh pool up to ``retries`` times; a task that
-    raises is reported and left to its runs, which then fail with their own log. Returns the failed labels."""
+    """Run one shared stage's tasks ``(function, args, label)`` in the process pool. When a worker dies
+    (killed, out of memory) the pool breaks and every task in it fails; those tasks are then run one at a time,
+    so that a death is charged to the task that caused it, which is retried up to ``retries`` times. A task
+    that raises is reported and left to its runs (they fail with their own log). Returns the failed labels."""
     from concurrent.futures.process import BrokenProcessPool
 
-    attempts = {i: 0 for i in range(len(tasks))}
-    todo = list(range(len(tasks)))
     failed: list[str] = []
     done = 0
-    while todo:
-        crashed: list[int] = []
-        ex = pool.get()
-        try:
-            jobs = {ex.submit(tasks[i][0], *tasks[i][1]): i for i in todo}
-            for j in as_completed(jobs):
-                i = jobs[j]
-                label = tasks[i][2]
-                try:
-                    j.result()
-                    done += 1
-                    line(f"  shared stage: {stage} of {label} ready ({done}/{len(tasks)}, "
-                         f"{time.perf_counter() - t0:.0f} s)")
-                except BrokenProcessPool:
-                    crashed.append(i)
-                except Exception as exc:  # noqa: BLE001 - the runs themselves will fail with their own log
-                    failed.append(label)
-                    line(f"  shared stage: {stage} of {label} failed ({type(exc).__name__}: {exc}); its runs "
-                         "will report it")
-        except BaseException:  # Ctrl-C: stop the pool's workers now, not after their tasks
-            pool.kill()
-            raise
-        if crashed:
-            pool.kill()
-        todo = []
-        for i in sorted(crashed):
-            attempts[i] += 1
-            if attempts[i] <= retries:
-                todo.append(i)
-            else:
-                failed.append(tasks[i][2])
-                line(f"  shared stage: {stage} of {tasks[i][2]} failed: its worker process died "
-                     f"{attempts[i]} time(s); its runs will report it")
-        if todo:
-            line(f"  shared stage: a worker process died; retrying {len(todo)} {stage} task(s)")
+
+    def finished(i: int) -> None:
+        nonlocal done
+        done += 1
+        line(f"  shared stage: {stage} of {tasks[i][2]} ready ({done}/{len(tasks)}, {time.perf_counter() - t0:.0f} s)")
+
+    def raised(i: int, exc: BaseException) -> None:
+        failed.append(tasks[i][2])
+        line(f"  shared stage: {stage} of {tasks[i][2]} failed ({type(exc).__name__}: {exc}); its runs will "
+             "report it")
+
+    crashed: list[int] = []
+    try:
+        jobs = {pool.get().submit(tasks[i][0], *tasks[i][1]): i for i in range(len(tasks))}
+        for j in as_completed(jobs):
+            try:
+                j.result()
+                finished(jobs[j])
+            except BrokenProcessPool:
+                crashed.append(jobs[j])
+            except Exception as exc:  # noqa: BLE001 - the runs themselves will fail with their own log
+                raised(jobs[j], exc)
+    except BaseException:  # Ctrl-C: stop the pool's workers now, not after their tasks
+        pool.kill()
+        raise
+    if not crashed:
+        return failed
+    pool.kill()
+    line(f"  shared stage: a worker process died; retrying its {len(crashed)} {stage} task(s) one at a time")
+    for i in sorted(crashed):   # isolated: a death now is this task's own
+        deaths = 0
+        while True:
+            try:
+                pool.get().submit(tasks[i][0], *tasks[i][1]).result()
+                finished(i)
+                break
+            except BrokenProcessPool:
+                pool.kill()
+                deaths += 1
+                if deaths > retries:
+                    failed.append(tasks[i][2])
+                    line(f"  shared stage: {stage} of {tasks[i][2]} failed: its worker process died {deaths} time(s) "
+                         f"(--retries {retries}); its runs will report it")
+                    break
+                line(f"  retrying shared stage {stage} of {tasks[i][2]}: its worker process died")
+            except Exception as exc:  # noqa: BLE001
+                raised(i, exc)
+                break
+            except BaseException:
+                pool.kill()
+                raise
     return failed
 
 
