@@ -78,7 +78,7 @@ def world(cache_root) -> Path:
 def baseline(world, tmp_path_factory) -> Path:
     """One finished vpr-ff3d run on the small world (its caches warm for every later case)."""
     out = tmp_path_factory.mktemp("faults-baseline") / "results"
-    proc = run_bench(*FAST_RUN, "--out", out)
+    proc = run_bench(*FAST_RUN, "--out", out, timeout=1800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
 

@@ -28,16 +28,17 @@ def ok(out: str) -> None:
     Path(out).write_text("done")
 
 
-def late_writer(path: str, delay: float, disarm: bool) -> None:
+def late_writer(path: str, delay: float, disarm: bool, parent: int) -> None:
     """A child tied to its parent by :func:`child_setup`; with ``disarm`` the death signal is switched off so
     that only the parent-pid poll can end it. Writes ``path`` after ``delay`` seconds if still alive."""
     import ctypes
 
     from topobench.harness.lifecycle import child_setup
 
-    child_setup(poll=0.2)
+    child_setup(parent, poll=0.2)
     if disarm:
         ctypes.CDLL(None).prctl(1, 0, 0, 0, 0)
+    Path(path + ".ready").touch()
     time.sleep(delay)
     Path(path).write_text("the child outlived its parent")
 

@@ -56,10 +56,11 @@ def test_a_shared_stage_task_that_keeps_dying_fails_alone(tmp_path):
 
 
 PARENT = """
-import multiprocessing as mp, sys, time
+import multiprocessing as mp, os, sys, time
 from tests.faults import helpers
 if __name__ == "__main__":
-    p = mp.get_context("spawn").Process(target=helpers.late_writer, args=(sys.argv[1], 4.0, sys.argv[2] == "1"))
+    p = mp.get_context("spawn").Process(target=helpers.late_writer,
+                                        args=(sys.argv[1], 4.0, sys.argv[2] == "1", os.getpid()))
     p.start()
     print(p.pid, flush=True)
     time.sleep(60)
@@ -83,12 +84,16 @@ def test_children_die_with_their_parent(tmp_path, mechanism):
     parent = subprocess.Popen([sys.executable, "-c", PARENT, str(out), "1" if mechanism == "parent-poll" else "0"],
                               stdout=subprocess.PIPE, text=True, cwd=ROOT)
     child = int(parent.stdout.readline())
-    time.sleep(1.0)   # the child is set up
+    ready = Path(str(out) + ".ready")
+    deadline = time.monotonic() + 300
+    while not ready.exists() and time.monotonic() < deadline:   # the child is set up (slow on a loaded machine)
+        time.sleep(0.05)
+    assert ready.exists()
     parent.kill()
     parent.wait()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 3.5    # well before the child's 4 s are up
     while _alive(child) and time.monotonic() < deadline:
-        time.sleep(0.1)
+        time.sleep(0.05)
     assert not _alive(child)
     time.sleep(4.5)
     assert not out.exists()   # it never wrote anything after its parent died

@@ -12,15 +12,17 @@ the children, and what a killed process left behind is removed by the next start
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["child_setup", "install", "interrupted", "sweep_leftovers", "STALE_S"]
+__all__ = ["child_setup", "install", "interrupted", "sigint_blocked", "sweep_leftovers", "STALE_S"]
 
 #: a temporary directory untouched this long belongs to a process that died (longer than any write of one)
 STALE_S = 30 * 60
@@ -40,9 +42,13 @@ def _watch_parent(ppid: int, period: float) -> None:
 
 
 def child_setup(parent_pid: int | None = None, poll: float = 1.0) -> None:
-    """Tie this process's life to its parent's and make SIGINT quiet (call it first in a worker)."""
+    """Tie this process's life to its parent's and make SIGINT quiet (call it first in a worker). A child
+    started inside :func:`sigint_blocked` has SIGINT blocked until here, so a Ctrl-C while it was starting
+    up ends it quietly now instead of as a traceback of its interpreter's start-up."""
     ppid = parent_pid if parent_pid is not None else os.getppid()
     signal.signal(signal.SIGINT, _quiet_exit)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)
@@ -52,6 +58,21 @@ def child_setup(parent_pid: int | None = None, poll: float = 1.0) -> None:
     if os.getppid() != ppid:  # the parent died before the death signal was armed
         os._exit(137)
     threading.Thread(target=_watch_parent, args=(ppid, poll), daemon=True, name="topobench-parent-watch").start()
+
+
+@contextlib.contextmanager
+def sigint_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread while worker processes are started: they inherit the blocked signal
+    (through ``exec`` too) until :func:`child_setup` unblocks it; here a Ctrl-C is only delayed to the end
+    of the block."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _after_fork_in_child() -> None:
@@ -75,6 +96,14 @@ def install() -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _on_sigint)
     os.register_at_fork(after_in_child=_after_fork_in_child)
+    previous = threading.excepthook
+
+    def excepthook(args) -> None:  # noqa: ANN001
+        # after Ctrl-C, a pool's manager thread may trip over its workers' deaths (a CPython quirk): say nothing
+        if not interrupted():
+            previous(args)
+
+    threading.excepthook = excepthook
 
 
 def interrupted() -> bool:

@@ -255,6 +255,7 @@ def _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, o
     """The run loop of :func:`run_grid`: start up to ``n`` run processes, collect them, retry the crashed."""
     import json
 
+    from topobench.harness.lifecycle import sigint_blocked
     from topobench.harness.results import read_result
 
     while queue or running:
@@ -266,7 +267,8 @@ def _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, o
             Path(log + ".json").unlink(missing_ok=True)
             proc = ctx.Process(target=_child, args=(s, str(out_dir), cache_kw, rerun, log, gpu, threads,
                                                     os.getpid()), daemon=False)
-            proc.start()
+            with sigint_blocked():
+                proc.start()
             running[i] = (proc, log, gpu)
         time.sleep(0.05)
         for i in [i for i, (p, _, _) in running.items() if not p.is_alive()]:
@@ -340,9 +342,12 @@ def run_shared_stage(stage: str, tasks: Sequence[tuple[Callable[..., None], tupl
         line(f"  shared stage: {stage} of {tasks[i][2]} failed ({type(exc).__name__}: {exc}); its runs will "
              "report it")
 
+    from topobench.harness.lifecycle import sigint_blocked
+
     crashed: list[int] = []
     try:
-        jobs = {pool.get().submit(tasks[i][0], *tasks[i][1]): i for i in range(len(tasks))}
+        with sigint_blocked():   # workers start with SIGINT blocked: no traceback from a half-started child
+            jobs = {pool.get().submit(tasks[i][0], *tasks[i][1]): i for i in range(len(tasks))}
         for j in as_completed(jobs):
             try:
                 j.result()
@@ -362,7 +367,9 @@ def run_shared_stage(stage: str, tasks: Sequence[tuple[Callable[..., None], tupl
         deaths = 0
         while True:
             try:
-                pool.get().submit(tasks[i][0], *tasks[i][1]).result()
+                with sigint_blocked():
+                    future = pool.get().submit(tasks[i][0], *tasks[i][1])
+                future.result()
                 finished(i)
                 break
             except BrokenProcessPool:
