@@ -10,7 +10,9 @@ Rules checked:
 1. no import circle among ``topobench`` modules;
 2. ``topobench/leaderboard`` and ``topobench/localization`` (stored results and shared science) import nothing
    from ``topobench.plugins`` or the CLI (``topobench.harness.cli``, ``topobench.cli``);
-3. no plugin (``topobench.plugins``, ``topobench.datasets``) imports the CLI, the cache or the scheduler.
+3. plugins (``topobench.plugins``, ``topobench.datasets``) import from ``topobench.harness`` only its specs and
+   errors (so never the CLI, the cache or the scheduler); the built-in plugin's ``Registry`` annotation is a
+   TYPE_CHECKING import.
 
 Known violations that other work still has to remove are listed in :data:`KNOWN`, each with its issue: the
 test fails on any violation not listed there, and on a listed one that has disappeared (so the list shrinks).
@@ -34,7 +36,8 @@ KNOWN: dict[tuple[str, str], str] = {
 FROM_SHARED = ("topobench.leaderboard", "topobench.localization")
 PLUGINS = ("topobench.plugins", "topobench.datasets")
 CLI = ("topobench.harness.cli", "topobench.cli")
-HARNESS_RUNTIME = CLI + ("topobench.harness.cache", "topobench.harness.scheduler")
+#: what a plugin may import from the harness
+PLUGIN_API = ("topobench.harness.specs", "topobench.harness.errors")
 
 
 def _under(name: str, prefixes: tuple[str, ...]) -> bool:
@@ -149,7 +152,7 @@ def violations(graph: dict[str, dict[str, int]]) -> dict[tuple[str, str], int]:
         for dst, line in targets.items():
             if _under(src, FROM_SHARED) and _under(dst, ("topobench.plugins",) + CLI):
                 out[(src, dst)] = line
-            if _under(src, PLUGINS) and _under(dst, HARNESS_RUNTIME):
+            if _under(src, PLUGINS) and _under(dst, ("topobench.harness",) + CLI) and not _under(dst, PLUGIN_API):
                 out[(src, dst)] = line
     return out
 
@@ -181,9 +184,11 @@ def test_the_checks_see_circles_and_wrong_way_imports(tmp_path):
     (pkg / "plugins" / "p.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
                                           "    from topobench.leaderboard import t\n")
     (pkg / "leaderboard" / "t.py").write_text("import topobench.plugins.p\n")
+    (pkg / "plugins" / "q.py").write_text("from topobench.harness import a\n")
     graph = import_graph(tmp_path)
     assert circles(graph) == [["topobench.harness.a", "topobench.harness.b"]]
-    assert violations(graph) == {("topobench.leaderboard.t", "topobench.plugins.p"): 1}
+    assert violations(graph) == {("topobench.leaderboard.t", "topobench.plugins.p"): 1,
+                                 ("topobench.plugins.q", "topobench.harness.a"): 1}
     assert "topobench.leaderboard.t" not in graph["topobench.plugins.p"]
 
 
