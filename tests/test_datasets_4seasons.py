@@ -111,3 +111,72 @@ def test_bench_datasets_check_4seasons(fs):
                      "dataset.map_recordings=1", "--set", "dataset.query_recordings=3")
     assert proc.returncode == 0, proc.stderr
     assert "2020-03-26_13-32-55  map" in proc.stdout and "(5 m, 10°)" in proc.stdout
+
+
+# ------------------------------------------------------------------ the authors' scale order and accuracy filter
+def _with_lever(root, date, lever):
+    """Give ``date``'s transform_S_AS a translation ``lever`` (its rotation unchanged)."""
+    from tests.dataset_fixtures import TRANSFORMATIONS
+
+    path = root / f"recording_{date}" / "Transformations.txt"
+    old = "0.000000,0.000000,0.000000,0.000590,-0.005845,0.005162,0.999969"
+    assert old in TRANSFORMATIONS
+    path.write_text(TRANSFORMATIONS.replace(old, ",".join(f"{v:.6f}" for v in lever) + old[26:]))
+
+
+def test_scale_is_applied_after_T_S_AS_as_libartipy(fs):
+    """With a lever L in T_S_AS, libartipy's ``inv(T_w_gpsw) · diag(s) · T_S_AS`` puts every keyframe at
+    p_S = s·(R t + L) = (the lever-free point) + s·L, so the ENU position moves by R(T_w_gpsw)ᵀ (s·L); the README's
+    ``T_S_AS · (s·t)`` would move it by R(T_w_gpsw)ᵀ L (here s = 0.8: 20 % of the lever apart)."""
+    from tests.dataset_fixtures import TRANSFORMATIONS, _parse_T
+
+    root, truth = fs
+    date = "2020-03-26_13-32-55"
+    L = np.array([1.0, -0.5, 0.3])
+    _with_lever(root, date, L)
+    ds = _ds(root)
+    (m,) = ds.map_sequences()
+    T_w = _parse_T(TRANSFORMATIONS.split("\n")[7])
+    s = 0.8
+    shift = (T_w[:3, :3].T @ (s * L))[:2]
+    np.testing.assert_allclose(m.poses[:, :2], truth[date][1][:, :2] + shift, atol=1e-6)
+    readme = (T_w[:3, :3].T @ L)[:2]
+    gap = np.linalg.norm(m.poses[0, :2] - (truth[date][1][0, :2] + readme))   # vs the README's order
+    assert gap == pytest.approx(np.linalg.norm((T_w[:3, :3].T @ ((1 - s) * L))[:2]), abs=1e-6) and gap > 0.1
+    np.testing.assert_allclose(se2.wrap(m.poses[:, 2] - truth[date][1][:, 2]), 0, atol=1e-6)  # rotation: no scale
+    assert any("transform_S_AS has a translation of 1.158 m" in n for n in ds.notes)
+
+
+def test_datasets_check_warns_on_a_T_S_AS_translation(fs):
+    root, _ = fs
+    args = ("datasets", "check", "--dataset", "4seasons", "--data-root", root, "--set", "dataset.map_recordings=1",
+            "--set", "dataset.query_recordings=3")
+    proc = run_bench(*args)
+    assert proc.returncode == 0 and "transform_S_AS" not in proc.stdout      # the sample's T_S_AS: no lever
+    _with_lever(root, "2020-10-07_14-53-52", [0.0, 0.2, 0.0])
+    proc = run_bench(*args)
+    assert proc.returncode == 0, proc.stderr
+    assert "note: recording_2020-10-07_14-53-52: transform_S_AS has a translation of 0.200 m" in proc.stdout
+
+
+def test_gnss_accuracy_max_keeps_keyframes_within_the_bound(fs, capsys):
+    root, truth = fs
+    date = "2020-03-26_13-32-55"
+    ids = truth[date][0]
+    rows = ["#Keyframe with accuracy better than 0.0500 m: 3 of 5", "",
+            "# timestamp_ns std_gnss_north_m std_gnss_east_m horizontal_diff_m",
+            f"{ids[0]} 0.0100 0.0100 0.0300", f"{ids[1]} 0.0100 0.0100 0.0700", f"{ids[2]} 0.0100 0.0100 0.0500",
+            f"{ids[4]} 0.0100 0.0100 0.0000"]   # ids[3] is not listed
+    (root / f"recording_{date}" / "keyframe_accuracy.txt").write_text("\n".join(rows) + "\n")
+    ds = FourSeasonsDataset(data_root=str(root), map_recordings="1", query_recordings="1", gnss_accuracy_max=0.05)
+    (m,) = ds.map_sequences()
+    assert m.frame_ids == [ids[0], ids[2], ids[4]]
+    assert "skipped 2 keyframes over gnss_accuracy_max 0.05 m" in capsys.readouterr().err
+    assert ds.fingerprint["gnss_accuracy_max"] == 0.05
+    assert "gnss_accuracy_max" not in _ds(root).fingerprint          # default off: every keyframe, as before
+    assert len(_ds(root).map_sequences()[0]) == 5
+    with pytest.raises(UserError, match="keyframe_accuracy.txt does not exist"):
+        FourSeasonsDataset(data_root=str(root), map_recordings="3", query_recordings="3",
+                           gnss_accuracy_max=0.05).map_sequences()
+    with pytest.raises(UserError, match="positive"):
+        FourSeasonsDataset(data_root=str(root), gnss_accuracy_max=-1)

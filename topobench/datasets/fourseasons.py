@@ -8,12 +8,22 @@ globally consistent camera-to-world poses of the cam0 keyframes, in the SLAM fra
 and ``undistorted_images/cam0/<ns>.png``. Calibration: ``undistorted_calib_0.txt`` in ``<root>/calibration``,
 ``<root>/calibration/calibration`` or ``<recording>/Calibration``.
 
-Ground truth (exact, keyframes only — the images with a GNSSPoses row): ``p_ENU = T_w_gpsw⁻¹ · T_S_AS · (s·t)``,
-``R_ENU_cam = R(T_w_gpsw⁻¹) R(T_S_AS) R(q)``, yaw = heading of the optical axis, CCW from East; recordings
+Ground truth (exact, keyframes only — the images with a GNSSPoses row): ``T_w_gpsw⁻¹ · diag(s, s, s, 1) · T_S_AS
+· T_AS_cam``, i.e. ``p_ENU = T_w_gpsw⁻¹ · (s · (R_S_AS t + t_S_AS))`` — the per-pose scale applied **after**
+``T_S_AS``, as the authors' libartipy (``Artisense-ai/libartipy`` @ 7a6a773, its GNSS-pose → ENU chain) does;
+the dataset README writes the scale first (``T_S_AS · (s·t)``). The two agree when ``T_S_AS`` has no
+translation (the published sample) and differ by ``(s − 1) · t_S_AS`` otherwise (``datasets check`` warns on
+such a recording). ``R_ENU_cam = R(T_w_gpsw⁻¹) R(T_S_AS) R(q)``, yaw = heading of the optical axis, CCW from
+East; recordings
 are put in one ENU plane through ECEF (``transform_e_gpsw``) at the first map recording's origin. Odometry:
 the VIO relative pose of consecutive keyframes, translation × the previous keyframe's scale, projected to the
 plane (``dx = t_z``, ``dy = −t_x``, ``dθ = atan2(−R[0,2], R[2,2])``). Nanosecond ids are kept as integers
 (``Sequence.frame_ids``); ``GNSS scale`` is not applied (official README).
+
+``gnss_accuracy_max`` (metres; default off): keep only keyframes whose ``keyframe_accuracy.txt`` row (the
+authors' map-accuracy evaluation: ``timestamp_ns std_north std_east horizontal_diff_m``, ``#`` comments) has a
+horizontal deviation from GNSS at most that bound — the authors' odometry benchmark uses 5 cm (its GNSS
+variance threshold 0.0025 m²). Keyframes the file does not list are dropped too (counted as problems).
 
 Recordings are numbered as the Neighborhood recordings *with reference poses*, in time order (the withheld
 challenge query 2021-05-10_18-26-26 has none); the paper's map = 1, 2, 6, queries = 3, 4, 7. That numbering
@@ -180,15 +190,21 @@ class FourSeasonsDataset(NamedSplitDataset):
     tolerances = (5.0, 10.0)
     motion_noise = (0.25, 0.10, 0.015)
     default_conf: dict[str, Any] = {"data_root": None, "map_recordings": "1,2,6", "query_recordings": "3,4,7",
-                                    "vio_tolerance_ms": 2.0}
+                                    "vio_tolerance_ms": 2.0, "gnss_accuracy_max": None}
 
     def __init__(self, data_root: str | None = None, map_recordings: str = "1,2,6", query_recordings: str = "3,4,7",
-                 vio_tolerance_ms: float = 2.0) -> None:
+                 vio_tolerance_ms: float = 2.0, gnss_accuracy_max: float | None = None) -> None:
         self._root_conf = data_root
         self.map_names = [self._recording(r) for r in str(map_recordings).split(",") if r.strip()]
         self.query_names = [self._recording(r) for r in str(query_recordings).split(",") if r.strip()]
         self.vio_tol = float(vio_tolerance_ms) * 1e-3
+        self.gnss_accuracy_max = None if gnss_accuracy_max in (None, "", "none", "off") else float(gnss_accuracy_max)
+        if self.gnss_accuracy_max is not None and not self.gnss_accuracy_max > 0:
+            raise UserError(f"4seasons: dataset.gnss_accuracy_max must be a positive number of metres, "
+                            f"not {gnss_accuracy_max!r}")
         self.problems: dict[str, Problems] = {}
+        #: ``datasets check`` prints these (e.g. a T_S_AS with a translation: the scale order matters)
+        self.notes: list[str] = []
 
     @staticmethod
     def _recording(ref: str) -> str:
@@ -238,7 +254,14 @@ class FourSeasonsDataset(NamedSplitDataset):
         gnss = read_gnss_poses(files["GNSSPoses.txt"])
         times = dict(read_times(files["times.txt"]))
         vio_t, vio_T = read_vio(files["result.txt"])
-        to_enu = self._T_ref_e @ tr["transform_e_gpsw"] @ np.linalg.inv(tr["transform_w_gpsw"]) @ tr["transform_S_AS"]
+        to_S = self._T_ref_e @ tr["transform_e_gpsw"] @ np.linalg.inv(tr["transform_w_gpsw"])
+        T_S_AS = tr["transform_S_AS"]
+        lever = float(np.linalg.norm(T_S_AS[:3, 3]))
+        if lever > 0:
+            self.notes.append(f"recording_{date}: transform_S_AS has a translation of {lever:.3f} m — the per-pose "
+                              f"scale is applied after it (libartipy's order), the README's order would move "
+                              f"each keyframe by (s − 1) × that")
+        accurate = self._accurate_keyframes(rec) if self.gnss_accuracy_max is not None else None
         kf = sorted(gnss)
         cam = rec / "undistorted_images" / "cam0"
         rows = []
@@ -251,9 +274,12 @@ class FourSeasonsDataset(NamedSplitDataset):
             if not img.exists():
                 probs.add("keyframes without an undistorted cam0 image", img.name)
                 continue
-            T = T_as_cam.copy()
-            T[:3, 3] *= s                                              # the per-pose Sim(3) scale
-            T_enu = to_enu @ T
+            if accurate is not None and fid not in accurate:
+                probs.add(f"keyframes over gnss_accuracy_max {self.gnss_accuracy_max:g} m (or not in "
+                          f"keyframe_accuracy.txt)", str(fid))
+                continue
+            # libartipy's order: T_w_gpsw⁻¹ · diag(s, s, s, 1) · T_S_AS · T_AS_cam (scale after T_S_AS)
+            T_enu = to_S @ np.diag([s, s, s, 1.0]) @ T_S_AS @ T_as_cam
             T_enu[:3, :3] /= np.cbrt(np.linalg.det(T_enu[:3, :3]))      # rotation part only (no scale enters)
             pose = planar_from_camera(T_enu)
             if not np.all(np.isfinite(pose)):
@@ -276,7 +302,31 @@ class FourSeasonsDataset(NamedSplitDataset):
         probs.report()
         return seq
 
+    def _accurate_keyframes(self, rec: Path) -> set[int]:
+        """Frame ids whose ``keyframe_accuracy.txt`` horizontal deviation is ≤ ``gnss_accuracy_max``."""
+        path = rec / "keyframe_accuracy.txt"
+        if not path.exists():
+            raise UserError(f"4seasons: dataset.gnss_accuracy_max is set but {path} does not exist (the authors' "
+                            f"map-accuracy evaluation writes it; unset the key to use every keyframe)")
+        keep: set[int] = set()
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            parts = line.replace(",", " ").split()
+            try:
+                fid, dev = int(parts[0]), float(parts[3])
+            except (IndexError, ValueError):
+                raise UserError(f"{path}:{n}: expected 'timestamp_ns std_north std_east horizontal_diff_m', "
+                                f"got {line!r}") from None
+            if dev <= self.gnss_accuracy_max:
+                keep.add(fid)
+        return keep
+
     @property
     def fingerprint(self) -> dict[str, Any]:
-        return {"name": self.name, "root": str(self.root), "map": self.map_names, "query": self.query_names,
-                "vio_tol": self.vio_tol}
+        fp: dict[str, Any] = {"name": self.name, "root": str(self.root), "map": self.map_names,
+                              "query": self.query_names, "vio_tol": self.vio_tol, "scale_order": "libartipy"}
+        if self.gnss_accuracy_max is not None:
+            fp["gnss_accuracy_max"] = self.gnss_accuracy_max
+        return fp
