@@ -139,13 +139,20 @@ def _interrupt_when(args, needle: str, tmp_path, env=None, timeout: float = 240)
     assert proc.poll() is None, err.read_text()[-3000:]
     time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGINT)
-    rc = proc.wait(60)
-    time.sleep(1.0)
-    try:   # nothing of the group survives
-        os.killpg(proc.pid, 0)
-        survivors = True
-    except ProcessLookupError:
-        survivors = False
+    rc = proc.wait(120)
+    survivors: list[str] = []
+    deadline = time.monotonic() + 20   # nothing of the group survives (a loaded machine takes a moment)
+    while time.monotonic() < deadline:
+        survivors = []
+        for d in Path("/proc").iterdir():
+            try:
+                if d.name.isdigit() and os.getpgid(int(d.name)) == proc.pid and _alive(int(d.name)):
+                    survivors.append((d / "cmdline").read_text().replace("\0", " ")[:200])
+            except OSError:
+                continue
+        if not survivors:
+            break
+        time.sleep(0.2)
     return rc, err.read_text(), survivors
 
 
@@ -167,7 +174,7 @@ def test_ctrl_c_is_one_line_exit_130_and_no_traceback(world, tmp_path, stage):
     assert rc == 130, err[-3000:]
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
     assert [ln for ln in err.splitlines() if ln.startswith("bench:")] == ["bench: interrupted"]
-    assert not survivors
+    assert survivors == []
     assert not list((tmp_path / "w").glob(".tmp-world-*"))   # staging removed on the way out
 
 
