@@ -13,8 +13,9 @@ from typing import Any
 
 from topobench import __version__
 from topobench.harness.errors import UserError
+from topobench.harness.progress import ProgressPrinter, set_current
 
-__all__ = ["main"]
+__all__ = ["main", "ProgressPrinter"]
 
 DEFAULT_METHODS = "ours,allom,vpr-ff3d"
 DEFAULT_DESCRIPTOR = "effnet-gem"
@@ -25,35 +26,6 @@ DEFAULT_DATASET = "synthetic-indoor"
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit code 2
         raise UserError(f"{message} (see '{self.prog} --help')")
-
-
-class ProgressPrinter:
-    """Progress lines on stderr: redrawn in place on a terminal, sparse and plain otherwise (CI)."""
-
-    def __init__(self, stream=None, quiet: bool = False) -> None:
-        self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty() and not os.environ.get("CI")
-        self.quiet = quiet
-        self._last: dict[str, float] = {}
-
-    def __call__(self, label: str, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if self.tty:
-            self.stream.write(f"\r\033[K  {label}: {done}/{total}")
-            if done >= total:
-                self.stream.write("\n")
-            self.stream.flush()
-        elif done >= total or now - self._last.get(label, 0) > 20:
-            self._last[label] = now
-            self.stream.write(f"  {label}: {done}/{total}\n")
-            self.stream.flush()
-
-    def line(self, text: str) -> None:
-        if not self.quiet:
-            self.stream.write(text + "\n")
-            self.stream.flush()
 
 
 def _seeds(text: str) -> list[int]:
@@ -76,8 +48,8 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     from topobench.harness.config import PLUGIN_SECTIONS, format_config, parse_sets, resolve
     from topobench.harness.grid import expand_grid, split_list
     from topobench.harness.registry import get_registry
-    from topobench.harness.results import iter_results
-    from topobench.harness.runner import Resolved, RunSpec, execute_run
+    from topobench.harness.results import find_existing, iter_results
+    from topobench.harness.runner import Resolved, RunSpec, execute_run, planned_run
     from topobench.harness.scheduler import parse_gpus, run_grid
 
     registry = get_registry()
@@ -109,6 +81,7 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
         for f in dict.fromkeys(ff3ds):  # likewise an FF3D model without its package or weights, or a bad value
             check("ff3d", RunSpec(methods[0], descs[0], f, datasets[0], "", 0, sets))
     progress = ProgressPrinter(quiet=args.quiet)
+    set_current(progress)  # a world generated on first use reports here (bars on a terminal; --quiet)
     datasets_cache: dict = {}
 
     def queries_of(name: str) -> list[str]:
@@ -154,30 +127,38 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
 
         report = run_grid_ray(specs, out_dir=out, cache_kw=cache_kw, address=args.ray_address,
                               num_cpus=workers, retries=args.retries, rerun=args.rerun, line=progress.line,
-                              datasets=datasets_cache)
+                              datasets=datasets_cache, progress=progress)
         done = report.done
         failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
     elif workers > 1 or gpus:
         report = run_grid(specs, out_dir=out, cache_kw=cache_kw, workers=workers, gpus=gpus, retries=args.retries,
-                          rerun=args.rerun, line=progress.line, datasets=datasets_cache)
+                          rerun=args.rerun, line=progress.line, datasets=datasets_cache, progress=progress)
         done = report.done
         failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
     objects: dict = {}
-    for i, spec in enumerate(specs if workers == 1 and not gpus and executor == "local" else [], 1):
+    sequential = specs if workers == 1 and not gpus and executor == "local" else []
+    if sequential:
+        progress.grid_start(len(specs))
+    for i, spec in enumerate(sequential, 1):
         progress.line(f"[{i}/{len(specs)}] {spec.label()}")
         try:
+            resumed = not args.rerun and find_existing(out, planned_run(spec, registry)) is not None
             result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=args.rerun,
                                  progress=progress, objects=objects)
         except Exception as exc:  # noqa: BLE001 - one run's failure never stops the grid
             if args.debug:
                 traceback.print_exc()
             failed.append((spec.label(), f"{type(exc).__name__}: {exc}"))
-            progress.line(f"    FAILED: {type(exc).__name__}: {exc}")
+            progress.run_done("failed", f"    FAILED: {type(exc).__name__}: {exc}")
             continue
         done.append(result)
         m = result.metrics
-        progress.line(f"    AUC {m['auc']:.3f}  e_p median {m['ep_median']:.3f} m  e_θ median "
-                      f"{m['eth_median']:.2f}°  map {m['map_size_mib']:.1f} MiB  ({result.timing['total_s']:.1f} s)")
+        progress.run_done("skipped" if resumed else "ok",
+                          f"    AUC {m['auc']:.3f}  e_p median {m['ep_median']:.3f} m  e_θ median "
+                          f"{m['eth_median']:.2f}°  map {m['map_size_mib']:.1f} MiB  ({result.timing['total_s']:.1f} s)"
+                          + ("  (already finished: resumed)" if resumed and progress.tty else ""))
+    progress.close()
+    set_current(None)
     progress.line(f"finished {len(done)} run(s), {len(failed)} failed, in {time.perf_counter() - t0:.1f} s")
     ids = {r.run_id for r in done}
     finished = [r for r in iter_results(out) if r.run_id in ids] if done else []

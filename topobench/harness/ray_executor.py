@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+from topobench.harness.progress import ProgressPrinter
 from topobench.harness.runner import RunSpec
 from topobench.harness.scheduler import GridReport, costliest_first, finished_runs, log_name, shared_stage_specs
 
@@ -76,9 +77,11 @@ def _task(spec: RunSpec, cache_kw: dict[str, Any], threads: int) -> dict[str, An
 
 def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], address: str | None = None,
                  num_cpus: int | None = None, retries: int = 1, rerun: bool = False,
-                 line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None) -> GridReport:
+                 line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None,
+                 progress: ProgressPrinter | None = None) -> GridReport:
     """Run the grid on Ray: ``address`` None starts a local Ray (``num_cpus`` CPUs), otherwise connects to
-    the cluster there. Finished runs (same config hash in ``out_dir``) are skipped unless ``rerun``."""
+    the cluster there. Finished runs (same config hash in ``out_dir``) are skipped unless ``rerun``.
+    ``progress``: as for :func:`topobench.harness.scheduler.run_grid`."""
     try:
         import ray
     except ImportError:
@@ -87,12 +90,16 @@ def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str,
 
     if address:
         check_address(address)
+    progress = progress or ProgressPrinter(sink=line)
+    line = progress.line
     report = GridReport()
     logs = Path(out_dir) / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
     report.done, todo_idx = finished_runs(specs, out_dir, rerun, line)
+    progress.grid_start(len(specs), skipped=len(report.done))
     todo = [specs[i] for i in costliest_first(specs, todo_idx)]
     if not todo:
+        progress.close()
         return report
 
     started_here = not ray.is_initialized()
@@ -141,14 +148,15 @@ def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str,
                 el = time.perf_counter() - started
                 n_new = len(todo) - len(pending)
                 eta = el / max(n_new, 1) * len(pending)
-                line(f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
-                     f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s on {status['node']}; "
-                     f"ETA {eta:.0f} s)")
+                progress.run_done("ok", f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
+                                  f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s on "
+                                  f"{status['node']}; ETA {eta:.0f} s)")
             else:
                 log.write_text(status.get("log", ""))
                 report.failed.append((s, status["error"], log))
-                line(f"  FAILED {s.label()}: {status['error']} (log: {log})")
+                progress.run_done("failed", f"  FAILED {s.label()}: {status['error']} (log: {log})")
     finally:
+        progress.close()
         if started_here:
             ray.shutdown()
     return report

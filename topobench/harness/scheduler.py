@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+from topobench.harness.progress import ProgressPrinter
 from topobench.harness.runner import RunSpec
 
 __all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs", "costliest_first"]
@@ -192,14 +193,21 @@ def costliest_first(specs: Sequence[RunSpec], todo: Sequence[int]) -> list[int]:
 
 def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
              gpus: Sequence[str] = (), retries: int = 1, rerun: bool = False,
-             line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None) -> GridReport:
+             line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None,
+             progress: ProgressPrinter | None = None) -> GridReport:
     """Run the grid, each run in a process of its own (a crash fails that run alone, then it is retried up
     to ``retries`` times); at most one run per GPU (``gpus``, pinned with ``CUDA_VISIBLE_DEVICES``) or
-    ``workers`` runs at once. Returns the finished results and the failures with their log files."""
+    ``workers`` runs at once. Returns the finished results and the failures with their log files.
+
+    ``progress``: where the shared stages and the runs are reported (live bars on a terminal); default the
+    plain lines, to ``line``."""
     import json
     import multiprocessing as mp
 
     from topobench.harness.results import read_result
+
+    progress = progress or ProgressPrinter(sink=line)
+    line = progress.line
 
     n = len(gpus) if gpus else max(1, workers)
     threads = max(1, (os.cpu_count() or 1) // n)
@@ -211,6 +219,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     # resume: finished runs (same config hash) are skipped here, without starting a process for them
     report.done, todo = finished_runs(specs, out_dir, rerun, line)
     n_skipped = len(report.done)
+    progress.grid_start(len(specs), skipped=n_skipped)
 
     # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, in parallel
     fits, seqs, maps = shared_stage_specs([specs[i] for i in todo], datasets)
@@ -221,17 +230,19 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
             jobs = {ex.submit(_prepare_descriptors, s, name): f"{s.descriptor} {name}" for s, name in seqs}
             for k, j in enumerate(as_completed(jobs), 1):
                 j.result()
-                line(f"  shared stage: descriptors of {jobs[j]} ready ({k}/{len(jobs)}, "
-                     f"{time.perf_counter() - t0:.0f} s)")
+                progress.step("shared stage: descriptors", k, len(jobs), f"  shared stage: descriptors of {jobs[j]} "
+                              f"ready ({k}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)")
             # deployable maps, once per (method, descriptor, FF3D, dataset, config), in parallel
             jobs = {ex.submit(_prepare_map, s, str(out_dir)): f"{s.method} / {s.descriptor} / {s.ff3d or '-'}"
                     for s in maps}
             for k, j in enumerate(as_completed(jobs), 1):
                 try:
                     j.result()
-                    line(f"  shared stage: map of {jobs[j]} ready ({k}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)")
+                    progress.step("shared stage: maps", k, len(jobs), f"  shared stage: map of {jobs[j]} ready "
+                                  f"({k}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)")
                 except Exception as exc:  # noqa: BLE001 - the run itself will fail with its own log
                     line(f"  map stage failed ({type(exc).__name__}: {exc}); its runs will report it")
+                    progress.step("shared stage: maps", k, len(jobs), "")
         line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")
 
     queue = costliest_first(specs, todo)
@@ -267,8 +278,8 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
                 k = len(report.done) + len(report.failed)
                 el = time.perf_counter() - started
                 eta = el / max(k - n_skipped, 1) * (len(specs) - k)
-                line(f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
-                     f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s; ETA {eta:.0f} s)")
+                progress.run_done("ok", f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
+                                  f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s; ETA {eta:.0f} s)")
                 continue
             attempts[i] += 1
             if status.get("crash") and attempts[i] <= retries:
@@ -276,5 +287,6 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
                 queue.append(i)
                 continue
             report.failed.append((s, status["error"], Path(log)))
-            line(f"  FAILED {s.label()}: {status['error']} (log: {log})")
+            progress.run_done("failed", f"  FAILED {s.label()}: {status['error']} (log: {log})")
+    progress.close()
     return report

@@ -45,9 +45,9 @@ class SyntheticDataset(Dataset):
 
     @cached_property
     def directory(self) -> Path:
-        from topobench.harness.cli import ProgressPrinter
+        from topobench.harness.progress import current
 
-        return generate(self.config, self._root, progress=self._progress or ProgressPrinter())
+        return generate(self.config, self._root, progress=self._progress or current())
 
     @cached_property
     def manifest(self) -> dict[str, Any]:
