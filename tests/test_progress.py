@@ -1,16 +1,13 @@
 """Progress output: live bars with rate and ETA on a terminal (a real pty), the plain lines when piped."""
 
 import io
-import os
-import pty
 import re
-import subprocess
 import sys
 import textwrap
 
 import pytest
 
-from tests.conftest import ROOT, run_bench
+from tests.conftest import run_bench, run_on_pty
 from topobench.harness.progress import ProgressPrinter, current, is_live, set_current
 
 TINY = ["--set", "dataset.route_fraction=0.12"]
@@ -29,31 +26,6 @@ SCRIPT = textwrap.dedent("""
     p.run_done("failed", "  FAILED run-b: boom")
     p.close()
 """)
-
-
-def _on_pty(argv, env=None, cols=100, rows=30, timeout=600):
-    """Run ``argv`` with stdin/stdout/stderr on a pseudo-terminal of ``cols`` × ``rows``; (exit code, bytes)."""
-    import fcntl
-    import struct
-    import termios
-
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
-    e = {k: v for k, v in os.environ.items() if k != "CI"}
-    e.update({"TERM": "xterm-256color", "PYTHONPATH": str(ROOT), **(env or {})})
-    proc = subprocess.Popen(argv, stdin=slave, stdout=slave, stderr=slave, env=e, close_fds=True, cwd=ROOT)
-    os.close(slave)
-    out = b""
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:   # EIO: the child closed the terminal
-            break
-        if not chunk:
-            break
-        out += chunk
-    os.close(master)
-    return proc.wait(timeout=timeout), out.decode("utf-8", "replace")
 
 
 def _lines(text: str) -> list[str]:
@@ -100,7 +72,7 @@ def test_quiet_prints_nothing_and_a_sink_gets_the_lines():
 
 
 def test_live_bars_with_rate_and_eta_on_a_pty():
-    rc, out = _on_pty([sys.executable, "-c", SCRIPT])
+    rc, out = run_on_pty([sys.executable, "-c", SCRIPT])
     assert rc == 0, out
     assert "live True" in out
     # tqdm bars: percentage, count, elapsed<remaining (the ETA) and a rate, redrawn in place with \r
@@ -124,7 +96,7 @@ def test_bench_run_piped_is_plain_and_on_a_terminal_shows_the_grid_bar(tmp_path)
     assert re.search(r"^    AUC [\d.]+  e_p median", proc.stderr, re.M)
     assert "finished 1 run(s), 0 failed" in proc.stderr
     # on a terminal, the same grid through the scheduler (resumed: nothing recomputed) draws the runs bar
-    rc, screen = _on_pty([sys.executable, "-m", "topobench.harness.cli", *map(str, args), "--workers", "2"])
+    rc, screen = run_on_pty([sys.executable, "-m", "topobench.harness.cli", *map(str, args), "--workers", "2"])
     assert rc == 0, screen[-2000:]
     assert re.search(r"runs: 100%\|.*\| 1/1 .*0 ok, 0 failed, 1 skipped", screen), screen[-2000:]
     kept = _lines(screen)

@@ -497,15 +497,25 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
-    from tabulate import tabulate
-
+    """``bench plugins [NAME] [--kind K] [--format table|json]``: the table fits the terminal (≤ 100 columns);
+    NAME gives one plugin's full detail (paths, install hint, licence, weights)."""
+    from topobench.harness import plugins_view as V
     from topobench.harness.registry import get_registry
 
     reg = get_registry()
-    rows = [(e.kind, e.name, e.package, e.version, e.status_text(), e.description) for e in reg.entries()]
-    print(tabulate(rows, headers=["kind", "name", "package", "version", "status", "description"]))
+    if args.name:
+        weights = {n: spec for n, (_, spec, _) in _weight_entries().items()}
+        infos = [V.detail(e, weights) for e in V.find_entries(reg, args.name, args.kind)]
+        print(V.to_json(infos) if args.format == "json" else
+              "\n\n".join(V.render_detail(i, V.table_width()) for i in infos))
+        return 0
+    rows = V.plugin_rows(reg, args.kind)
+    if args.format == "json":
+        print(V.to_json(rows))
+        return 0
+    print(V.render_table(rows, V.table_width()))
     for label, msg in reg.broken:
-        print(f"broken plugin {label}: {msg}")
+        print(V.render_broken(label, msg, V.table_width()))
     return 0
 
 
@@ -866,7 +876,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--title", default="topobench report")
     rp.set_defaults(func=cmd_report)
 
-    pl = sub.add_parser("plugins", help="list every registered descriptor, FF3D model, method and dataset")
+    pl = sub.add_parser("plugins", help="list every registered descriptor, FF3D model, method and dataset",
+                        description="One row per plugin (kind, name, status: ready / needs weights / needs package / "
+                        "needs data, description), fitted to the terminal; NAME shows one plugin in full.")
+    pl.add_argument("name", nargs="?", help="a plugin's name: its full detail (paths, install hint, licence, weights)")
+    pl.add_argument("--kind", choices=["descriptor", "ff3d", "method", "dataset"], help="only plugins of this kind")
+    pl.add_argument("--format", default="table", choices=["table", "json"], help="table (default) or json")
     pl.set_defaults(func=cmd_plugins)
 
     c = sub.add_parser("cache", help="inspect or clear the artifact cache")
