@@ -11,4 +11,13 @@ __version__ = "0.1.0"
 hookimpl = pluggy.HookimplMarker("topobench")
 """Decorator for plugin hook implementations: ``@hookimpl def topobench_register(registry): ...``."""
 
-__all__ = ["hookimpl", "__version__"]
+__all__ = ["hookimpl", "__version__", "load_results", "load_frames"]
+
+
+def __getattr__(name: str):
+    """``topobench.load_results`` / ``load_frames`` (the notebook API) import pandas on first use only."""
+    if name in ("load_results", "load_frames"):
+        from topobench import notebook
+
+        return getattr(notebook, name)
+    raise AttributeError(f"module 'topobench' has no attribute {name!r}")
