@@ -22,16 +22,18 @@ h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;border-bottom:1px solid #dd
 .scroll{overflow-x:auto;-webkit-overflow-scrolling:touch}
 table{border-collapse:collapse;font-size:.85em;white-space:nowrap}
 th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}th{background:#f4f4f4}
-td:first-child,td:nth-child(2){text-align:left}
+.l1 :is(td,th):nth-child(-n+1),.l2 :is(td,th):nth-child(-n+2),.l3 :is(td,th):nth-child(-n+3),
+.l4 :is(td,th):nth-child(-n+4),.l5 :is(td,th):nth-child(-n+5){text-align:left}
 img{max-width:100%;height:auto;border:1px solid #eee}
 .note{color:#555;font-size:.85em}
 """
 
 
-def _tables_html(text: str) -> str:
-    """Wrap each rendered table in a horizontally scrollable block; notes after it in a paragraph."""
+def _tables_html(text: str, labels: int = 2) -> str:
+    """Wrap each rendered table in a horizontally scrollable block whose first ``labels`` columns (the group
+    fields) are left-aligned, the numbers right-aligned; notes after it in a paragraph."""
     head, sep, notes = text.partition("</table>")
-    out = f'<div class="scroll">{head}{sep}</div>'
+    out = f'<div class="scroll l{min(max(labels, 1), 5)}">{head}{sep}</div>'
     if notes.strip():
         out += f'<p class="note">{notes.strip()}</p>'
     return out
@@ -57,13 +59,14 @@ def write_report(results: Sequence[RunResult], path: Path, title: str = "topoben
 
     parts.append("<h2>Leaderboard (paper Table 2 layout)</h2>")
     by = ["method"] + [f for f in ("descriptor", "ff3d") if df[f].nunique(dropna=False) > 1]
-    parts.append(_tables_html(render(leaderboard(df, by=by, latency=True), "html", by=by)))
+    lb_html = render(leaderboard(df, by=by, latency=True), "html", by=by)
+    parts.append(_tables_html(lb_html, labels=1 + len(by)))   # dataset + the group fields
 
     parts.append("<h2>Descriptor × FF3D matrix (AUC<sub>avg</sub>)</h2>")
     for block in render_matrix(matrix(df, "descriptor", "ff3d", "auc_avg"), "html").split("<h3>"):
         if block.strip():
             title_part, _, table = block.partition("</h3>")
-            parts.append(f"<h3>{title_part}</h3>" + _tables_html(table))
+            parts.append(f"<h3>{title_part}</h3>" + _tables_html(table, labels=1))
 
     parts.append("<h2>Recall curves</h2>")
     img = plot_recall(results, files / "recall.png", fields=by)
