@@ -29,7 +29,8 @@ BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 
 # content key of everything the installation depends on: a changed pyproject.toml or option reinstalls
-key = $(shell $(PYTHON) -c 'import hashlib,sys; print(hashlib.sha256(open("pyproject.toml","rb").read() + "|".join(sys.argv[1:]).encode()).hexdigest()[:16])' '$(1)' '$(PIP_EXTRA)' '$(TORCH)' '$(TORCH_PIP_FLAGS)')
+# (POSIX cksum: no interpreter start-up on every make)
+key = $(firstword $(shell { cat pyproject.toml; echo '$(1)|$(PIP_EXTRA)|$(TORCH)|$(TORCH_PIP_FLAGS)'; } | cksum))
 slug = $(if $(1),$(subst $(comma),-,$(1)),base)
 comma := ,
 TEST_STAMP := $(VENV)/.topobench-$(call slug,$(EXTRAS))-$(call key,$(EXTRAS))
@@ -64,7 +65,7 @@ define install
 	fi
 	$(PIP) install --quiet -e '.$(if $(1),[$(1)])'
 	$(if $(PIP_EXTRA),$(PIP) install --quiet $(PIP_EXTRA))
-	@rm -f $(VENV)/.topobench-$(2)-????????????????
+	@rm -f $(VENV)/.topobench-$(2)-[0-9]*
 	@touch $@
 endef
 
