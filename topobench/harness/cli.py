@@ -13,8 +13,9 @@ from typing import Any
 
 from topobench import __version__
 from topobench.harness.errors import UserError
+from topobench.harness.progress import ProgressPrinter, set_current
 
-__all__ = ["main"]
+__all__ = ["main", "ProgressPrinter"]
 
 DEFAULT_METHODS = "ours,ours-headings,allom,vpr-ff3d"
 DEFAULT_DESCRIPTOR = "effnet-gem"
@@ -25,35 +26,6 @@ DEFAULT_DATASET = "synthetic-indoor"
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit code 2
         raise UserError(f"{message} (see '{self.prog} --help')")
-
-
-class ProgressPrinter:
-    """Progress lines on stderr: redrawn in place on a terminal, sparse and plain otherwise (CI)."""
-
-    def __init__(self, stream=None, quiet: bool = False) -> None:
-        self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty() and not os.environ.get("CI")
-        self.quiet = quiet
-        self._last: dict[str, float] = {}
-
-    def __call__(self, label: str, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if self.tty:
-            self.stream.write(f"\r\033[K  {label}: {done}/{total}")
-            if done >= total:
-                self.stream.write("\n")
-            self.stream.flush()
-        elif done >= total or now - self._last.get(label, 0) > 20:
-            self._last[label] = now
-            self.stream.write(f"  {label}: {done}/{total}\n")
-            self.stream.flush()
-
-    def line(self, text: str) -> None:
-        if not self.quiet:
-            self.stream.write(text + "\n")
-            self.stream.flush()
 
 
 def _seeds(text: str) -> list[int]:
@@ -151,8 +123,8 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     from topobench.harness.config import format_config
     from topobench.harness.grid import expand_grid, split_list
     from topobench.harness.registry import get_registry
-    from topobench.harness.results import iter_results
-    from topobench.harness.runner import Resolved, RunSpec, execute_run
+    from topobench.harness.results import find_existing, iter_results
+    from topobench.harness.runner import Resolved, RunSpec, execute_run, planned_run
     from topobench.harness.scheduler import parse_gpus, run_grid
 
     registry = get_registry()
@@ -181,6 +153,7 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     if any(getattr(registry.get("method", m).load(), "uses_ff3d", True) for m in methods):
         for f in dict.fromkeys(ff3ds):  # likewise an FF3D model without its package or weights, or a bad value
             check("ff3d", RunSpec(methods[0], descs[0], f, datasets[0], "", 0, sets))
+    set_current(progress)  # a world generated on first use reports here (bars on a terminal; --quiet)
     datasets_cache: dict = {}
 
     def queries_of(name: str) -> list[str]:
@@ -219,30 +192,38 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
 
         report = run_grid_ray(specs, out_dir=out, cache_kw=cache_kw, address=args.ray_address,
                               num_cpus=workers, retries=args.retries, rerun=args.rerun, line=progress.line,
-                              datasets=datasets_cache)
+                              datasets=datasets_cache, progress=progress)
         done = report.done
         failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
     elif workers > 1 or gpus:
         report = run_grid(specs, out_dir=out, cache_kw=cache_kw, workers=workers, gpus=gpus, retries=args.retries,
-                          rerun=args.rerun, line=progress.line, datasets=datasets_cache)
+                          rerun=args.rerun, line=progress.line, datasets=datasets_cache, progress=progress)
         done = report.done
         failed = [(s.label(), f"{msg} (log: {log})") for s, msg, log in report.failed]
     objects: dict = {}
-    for i, spec in enumerate(specs if workers == 1 and not gpus and executor == "local" else [], 1):
+    sequential = specs if workers == 1 and not gpus and executor == "local" else []
+    if sequential:
+        progress.grid_start(len(specs))
+    for i, spec in enumerate(sequential, 1):
         progress.line(f"[{i}/{len(specs)}] {spec.label()}")
         try:
+            resumed = not args.rerun and find_existing(out, planned_run(spec, registry)) is not None
             result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=args.rerun,
                                  progress=progress, objects=objects)
         except Exception as exc:  # noqa: BLE001 - one run's failure never stops the grid
             if args.debug:
                 traceback.print_exc()
             failed.append((spec.label(), f"{type(exc).__name__}: {exc}"))
-            progress.line(f"    FAILED: {type(exc).__name__}: {exc}")
+            progress.run_done("failed", f"    FAILED: {type(exc).__name__}: {exc}")
             continue
         done.append(result)
         m = result.metrics
-        progress.line(f"    AUC {m['auc']:.3f}  e_p median {m['ep_median']:.3f} m  e_θ median "
-                      f"{m['eth_median']:.2f}°  map {m['map_size_mib']:.1f} MiB  ({result.timing['total_s']:.1f} s)")
+        progress.run_done("skipped" if resumed else "ok",
+                          f"    AUC {m['auc']:.3f}  e_p median {m['ep_median']:.3f} m  e_θ median "
+                          f"{m['eth_median']:.2f}°  map {m['map_size_mib']:.1f} MiB  ({result.timing['total_s']:.1f} s)"
+                          + ("  (already finished: resumed)" if resumed and progress.tty else ""))
+    progress.close()
+    set_current(None)
     progress.line(f"finished {len(done)} run(s), {len(failed)} failed, in {time.perf_counter() - t0:.1f} s")
     ids = {r.run_id for r in done}
     finished = [r for r in iter_results(out) if r.run_id in ids] if done else []
@@ -605,15 +586,25 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
-    from tabulate import tabulate
-
+    """``bench plugins [NAME] [--kind K] [--format table|json]``: the table fits the terminal (≤ 100 columns);
+    NAME gives one plugin's full detail (paths, install hint, licence, weights)."""
+    from topobench.harness import plugins_view as V
     from topobench.harness.registry import get_registry
 
     reg = get_registry()
-    rows = [(e.kind, e.name, e.package, e.version, e.status_text(), e.description) for e in reg.entries()]
-    print(tabulate(rows, headers=["kind", "name", "package", "version", "status", "description"]))
+    if args.name:
+        weights = {n: spec for n, (_, spec, _) in _weight_entries().items()}
+        infos = [V.detail(e, weights) for e in V.find_entries(reg, args.name, args.kind)]
+        print(V.to_json(infos) if args.format == "json" else
+              "\n\n".join(V.render_detail(i, V.table_width()) for i in infos))
+        return 0
+    rows = V.plugin_rows(reg, args.kind)
+    if args.format == "json":
+        print(V.to_json(rows))
+        return 0
+    print(V.render_table(rows, V.table_width()))
     for label, msg in reg.broken:
-        print(f"broken plugin {label}: {msg}")
+        print(V.render_broken(label, msg, V.table_width()))
     return 0
 
 
@@ -1109,7 +1100,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--title", default="topobench report")
     rp.set_defaults(func=cmd_report)
 
-    pl = sub.add_parser("plugins", help="list every registered descriptor, FF3D model, method and dataset")
+    pl = sub.add_parser("plugins", help="list every registered descriptor, FF3D model, method and dataset",
+                        description="One row per plugin (kind, name, status: ready / needs weights / needs package / "
+                        "needs data, description), fitted to the terminal; NAME shows one plugin in full.")
+    pl.add_argument("name", nargs="?", help="a plugin's name: its full detail (paths, install hint, licence, weights)")
+    pl.add_argument("--kind", choices=["descriptor", "ff3d", "method", "dataset"], help="only plugins of this kind")
+    pl.add_argument("--format", default="table", choices=["table", "json"], help="table (default) or json")
     pl.set_defaults(func=cmd_plugins)
 
     c = sub.add_parser("cache", help="inspect or clear the artifact cache")

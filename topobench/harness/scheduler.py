@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+from topobench.harness.progress import ProgressPrinter
 from topobench.harness.runner import RunSpec
 
 __all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs", "costliest_first"]
@@ -198,11 +199,18 @@ def costliest_first(specs: Sequence[RunSpec], todo: Sequence[int]) -> list[int]:
 
 def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
              gpus: Sequence[str] = (), retries: int = 1, rerun: bool = False,
-             line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None) -> GridReport:
+             line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None,
+             progress: ProgressPrinter | None = None) -> GridReport:
     """Run the grid, each run in a process of its own (a crash fails that run alone, then it is retried up
     to ``retries`` times); at most one run per GPU (``gpus``, pinned with ``CUDA_VISIBLE_DEVICES``) or
-    ``workers`` runs at once. Returns the finished results and the failures with their log files."""
+    ``workers`` runs at once. Returns the finished results and the failures with their log files.
+
+    ``progress``: where the shared stages and the runs are reported (live bars on a terminal); default the
+    plain lines, to ``line``."""
     import multiprocessing as mp
+
+    progress = progress or ProgressPrinter(sink=line)
+    line = progress.line
 
     n = len(gpus) if gpus else max(1, workers)
     threads = max(1, (os.cpu_count() or 1) // n)
@@ -214,6 +222,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     # resume: finished runs (same config hash) are skipped here, without starting a process for them
     report.done, todo = finished_runs(specs, out_dir, rerun, line)
     n_skipped = len(report.done)
+    progress.grid_start(len(specs), skipped=n_skipped)
 
     # shared stages: descriptor state per (descriptor, dataset), then descriptors per sequence, then the
     # deployable maps, in parallel; a task whose worker process died is retried like a run (``retries``)
@@ -228,7 +237,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
         pool = _Pool(n, pool_args)
         try:
             for stage, tasks in stages:
-                run_shared_stage(stage, tasks, pool, retries, line, t0)
+                run_shared_stage(stage, tasks, pool, retries, line, t0, progress)
         finally:
             pool.close()
         line(f"  shared stages (descriptor state, descriptors, maps) ready in {time.perf_counter() - t0:.1f} s")
@@ -240,18 +249,20 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     started = time.perf_counter()
     try:
         _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, out_dir, cache_kw, rerun, threads,
-                   retries, line, report, n_skipped, started)
+                   retries, line, report, n_skipped, started, progress)
     except BaseException:  # Ctrl-C or an error here: no run process outlives the grid
         for proc, _, _ in running.values():
             proc.kill()
         for proc, _, _ in running.values():
             proc.join(5)
         raise
+    finally:
+        progress.close()
     return report
 
 
 def _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, out_dir, cache_kw, rerun, threads,
-               retries, line, report, n_skipped, started) -> None:
+               retries, line, report, n_skipped, started, progress) -> None:
     """The run loop of :func:`run_grid`: start up to ``n`` run processes, collect them, retry the crashed."""
     import json
 
@@ -287,8 +298,8 @@ def _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, o
                 k = len(report.done) + len(report.failed)
                 el = time.perf_counter() - started
                 eta = el / max(k - n_skipped, 1) * (len(specs) - k)
-                line(f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
-                     f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s; ETA {eta:.0f} s)")
+                progress.run_done("ok", f"[{k}/{len(specs)}] {s.label()}: AUC {r.metrics['auc']:.3f}, e_p median "
+                                  f"{r.metrics['ep_median']:.3f} m ({r.timing['total_s']:.1f} s; ETA {eta:.0f} s)")
                 continue
             attempts[i] += 1
             if status.get("crash") and attempts[i] <= retries:
@@ -296,7 +307,7 @@ def _run_queue(specs, queue, running, attempts, free_gpus, gpus, n, logs, ctx, o
                 queue.append(i)
                 continue
             report.failed.append((s, status["error"], Path(log)))
-            line(f"  FAILED {s.label()}: {status['error']} (log: {log})")
+            progress.run_done("failed", f"  FAILED {s.label()}: {status['error']} (log: {log})")
 
 
 class _Pool:
@@ -322,7 +333,8 @@ class _Pool:
 
 
 def run_shared_stage(stage: str, tasks: Sequence[tuple[Callable[..., None], tuple, str]], pool: _Pool,
-                     retries: int, line: Callable[[str], None], t0: float) -> list[str]:
+                     retries: int, line: Callable[[str], None], t0: float,
+                     progress: ProgressPrinter | None = None) -> list[str]:
     """Run one shared stage's tasks ``(function, args, label)`` in the process pool. When a worker dies
     (killed, out of memory) the pool breaks and every task in it fails; those tasks are then run one at a time,
     so that a death is charged to the task that caused it, which is retried up to ``retries`` times. A task
@@ -335,7 +347,11 @@ def run_shared_stage(stage: str, tasks: Sequence[tuple[Callable[..., None], tupl
     def finished(i: int) -> None:
         nonlocal done
         done += 1
-        line(f"  shared stage: {stage} of {tasks[i][2]} ready ({done}/{len(tasks)}, {time.perf_counter() - t0:.0f} s)")
+        text = f"  shared stage: {stage} of {tasks[i][2]} ready ({done}/{len(tasks)}, {time.perf_counter() - t0:.0f} s)"
+        if progress is not None:
+            progress.step(f"shared stage: {stage}", done, len(tasks), text)
+        else:
+            line(text)
 
     def raised(i: int, exc: BaseException) -> None:
         failed.append(tasks[i][2])

@@ -78,11 +78,11 @@ class SyntheticDataset(Dataset):
         against the manifest's ``content_sha256`` (a stamp file makes the check one ``stat`` per image after
         the first time). A corrupt world (a changed, truncated or missing image, a broken manifest) is reported
         in one line and regenerated; if regeneration cannot fix it, a :class:`UserError` names the file."""
-        from topobench.harness.cli import ProgressPrinter
+        from topobench.harness.progress import current
 
         root = self._root if self._root is not None else default_cache_dir() / "worlds"
         sweep_stale_staging(root)
-        progress = self._progress or ProgressPrinter()
+        progress = self._progress or current()
         directory = generate(self.config, self._root, progress=progress)
         problem, manifest = verify_world(directory)
         if problem is None:
