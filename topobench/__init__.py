@@ -4,12 +4,8 @@ Importing this package is cheap: heavy dependencies (torch, model packages, matp
 only by the plugin or command that needs them.
 """
 
-import pluggy
-
-__version__ = "0.1.0"
-
-hookimpl = pluggy.HookimplMarker("topobench")
-"""Decorator for plugin hook implementations: ``@hookimpl def topobench_register(registry): ...``."""
+from topobench._version import __version__
+from topobench.harness.specs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
 
 __all__ = ["hookimpl", "__version__", "load_results", "load_frames"]
 

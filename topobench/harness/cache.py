@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from topobench.harness.integrity import hash_file  # noqa: F401 - re-exported (the cache's historical name)
+
 __all__ = ["Cache", "default_cache_dir", "hash_bytes", "hash_file", "key_of", "KNOWN_KINDS", "FILES_NAME"]
 
 #: The kinds of entries topobench itself stores (``bench cache clear --kind`` accepts these and any other
@@ -98,14 +100,6 @@ def default_cache_dir() -> Path:
 
 def hash_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
-
-
-def hash_file(path: str | os.PathLike[str]) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def key_of(*parts: Any) -> str:

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from topobench import __version__
+from topobench._version import __version__
 from topobench.harness.errors import UserError
 from topobench.harness.progress import ProgressPrinter, set_current
 

@@ -10,6 +10,7 @@ if TYPE_CHECKING:
     from topobench.harness.registry import Registry
 
 hookspec = pluggy.HookspecMarker("topobench")
+from topobench.harness.specs import hookimpl  # noqa: E402,F401 - defined with the plugin interfaces
 
 
 @hookspec

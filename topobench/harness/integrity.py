@@ -10,13 +10,21 @@ reading every image (measured on the default indoor world, 2,457 PNGs / 219 MB: 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
-from topobench.harness.cache import hash_file
+
+def hash_file(path: str | os.PathLike[str]) -> str:
+    """The sha256 of a file's bytes (read in 1 MiB chunks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 __all__ = ["file_sha256", "verified_hashes", "STAMP_NAME"]
 

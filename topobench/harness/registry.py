@@ -141,7 +141,7 @@ class Registry:
 
 
 def _own_version() -> str:
-    from topobench import __version__
+    from topobench._version import __version__
 
     return __version__
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from topobench import __version__
+from topobench._version import __version__
 from topobench.geometry import se2
 from topobench.harness.cache import Cache, key_of
 from topobench.harness.cached import CachedFF3D

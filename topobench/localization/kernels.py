@@ -80,9 +80,7 @@ def place_bound_coeffs(cov_inv: NDArray[np.float64]) -> tuple[NDArray[np.float64
 
 def assign_places_numpy(x: NDArray[np.float64], places: PlaceModels) -> NDArray[np.int64]:
     """The reference: ``argmax_j log P(x | C_j)`` over the full (N, M) matrix."""
-    from topobench.localization.topomap import pose_loglik
-
-    return np.argmax(pose_loglik(x, places), axis=1)
+    return np.argmax(places.pose_loglik(x), axis=1)
 
 
 if HAVE_NUMBA:

@@ -188,6 +188,10 @@ class PlaceModels:
             self._bound = place_bound_coeffs(self.cov_inv)
         return self._bound
 
+    def pose_loglik(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:func:`pose_loglik` of ``x`` under these places (for callers that must not import this module)."""
+        return pose_loglik(x, self)
+
     @property
     def n_places(self) -> int:
         return len(self.mu_p)
