@@ -93,11 +93,12 @@ CORE_SPECS: dict[str, Spec] = {
     "filter.init_noise_factor": Spec(float, 0.0),
     "filter.pose_regularizer": Spec(float, 0.0),
     "filter.mode_cell": Spec(float, 0.0, lo_open=True),
+    "filter.mode": Spec(str, choices=("place", "global")),
     "references.k": Spec(int, 1),
     "references.d_min": Spec(float, 0.0, 2.0),       # cosine distances
     "references.d_max": Spec(float, 0.0, 2.0, lo_open=True),
     "appearance.density": Spec(str, choices=("distance1d", "isotropic")),
-    "alignment.rotation": Spec(str, choices=("positions", "headings", "joint")),
+    "alignment.rotation": Spec(str, choices=("auto", "positions", "headings", "joint")),
     "alignment.inlier_sigmas": Spec(float, 0.0, lo_open=True),
     "allom.n_places": Spec(int, 0),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]
     "allom.places_min": Spec(int, 2),                # Davies–Bouldin compares at least two places
