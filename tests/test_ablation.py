@@ -30,7 +30,7 @@ def test_descriptor_sweep_says_what_it_skipped(tmp_path):
     assert "| effnet-gem | 1280 |" in md   # the cost axis: the descriptor's dimension, next to its AUC
     assert (out / "ablation-descriptor.png").stat().st_size > 5000 and (out / "ablation-descriptor.svg").exists()
     proc = run_bench("ablation", "ff3d", "--method", "vpr-ff3d", "--values", "nonesuch", *TINY, "--out", out)
-    assert proc.returncode == 2 and "no ff3d plugin is ready" in proc.stderr
+    assert proc.returncode == 2 and "--values 'nonesuch': not a registered ff3d" in proc.stderr
     proc = run_bench("ablation", "ff3d", "--method", "vpr-ff3d", "--values", "opencv-sfm", *TINY, "--out",
                      tmp_path / "f")
     assert proc.returncode == 0, proc.stderr[-3000:]

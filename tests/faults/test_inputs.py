@@ -107,19 +107,29 @@ def test_a_corrupt_cache_entry_heals_and_is_reported_once(baseline, cache_root, 
     kind = what.split("-")[0].replace("map", "maps")
     entries = _entries(cache_root, kind)
     assert entries, kind
-    if kind == "maps":
-        entry = max(entries, key=lambda p: p.stat().st_mtime)      # the vpr-ff3d map of the baseline
-        if what == "map-npz-truncated":
-            f = next(entry.glob("*.npz"))
-            f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
-        else:
-            f = next(p for p in entry.glob("*.json") if not p.name.startswith("."))
-            f.write_text("{broken")
-            if what == "map-json-legacy-broken":  # an entry of an older topobench: no checksums; its load fails
-                (entry / ".files.json").unlink()
-    else:   # the smallest entry (a query's descriptors; its FF3D outputs): recomputing it is quick
-        e = min(entries, key=lambda p: p.stat().st_size) if kind == "descriptors" else entries[0]
+    if kind == "maps":   # every vpr-ff3d map (the session cache holds other cases' entries too)
+        for entry in [e for e in entries if (e / "images.json").exists() and (e / "map.npz").exists()]:
+            if what == "map-npz-truncated":
+                f = entry / "map.npz"
+                f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+            else:
+                (entry / "images.json").write_text("{broken")
+                if what == "map-json-legacy-broken":  # an entry of an older topobench: no checksums, load fails
+                    (entry / ".files.json").unlink(missing_ok=True)
+    elif kind == "descriptors":   # exactly the night query's descriptors of the baseline run
+        from topobench.datasets.synthetic.dataset import SyntheticDataset
+        from topobench.harness.cache import key_of
+        from topobench.harness.registry import get_registry
+        from topobench.harness.runner import frame_keys
+
+        desc = get_registry().create("descriptor", "effnet-gem")
+        night = SyntheticDataset(route_fraction=0.12, width=64, height=48).query("night")
+        key = key_of("descriptors", desc.fingerprint, frame_keys(night))
+        e = cache_root / "descriptors" / key[:2] / f"{key}.npz"
         e.write_bytes(e.read_bytes()[:200])
+    else:
+        for e in entries:
+            e.write_bytes(e.read_bytes()[:200])
     proc = _rerun(tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     no_traceback(proc)
