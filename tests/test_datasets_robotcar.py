@@ -128,3 +128,42 @@ def test_missing_pieces_are_named(rc):
         _ds(root).map_sequences()
     (m,) = _ds(root, undistort=False, overlap_radius=0).map_sequences()
     assert m.image_transform == "bayer-gbrg"
+
+
+def test_ins_to_camera_is_the_full_se3_chain_with_roll_and_pitch():
+    """The SDK chain ``T_world_ins · inv(T_ins)`` by hand: NED rotation Rz(yaw)·Ry(pitch)·Rx(roll) from
+    elementary matrices, the camera at p_ins + R t_ins→cam, its heading that of R·R_ins→cam's x axis."""
+    from tests.dataset_fixtures import INS_EXTRINSICS
+    from topobench.datasets.robotcar import camera_in_world, read_extrinsics
+
+    roll, pitch, yaw = np.radians(2.0), np.radians(-2.0), np.radians(30.0)
+    Rx = np.array([[1, 0, 0], [0, np.cos(roll), -np.sin(roll)], [0, np.sin(roll), np.cos(roll)]])
+    Ry = np.array([[np.cos(pitch), 0, np.sin(pitch)], [0, 1, 0], [-np.sin(pitch), 0, np.cos(pitch)]])
+    Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    R = Rz @ Ry @ Rx
+    x, y, z, r, p, w = (float(v) for v in INS_EXTRINSICS.split())
+    # extrinsics/ins.txt is the INS pose in the camera frame: T_ins = [R(w, p, r) | (x, y, z)], inverted here
+    Ri = (np.array([[np.cos(w), -np.sin(w), 0], [np.sin(w), np.cos(w), 0], [0, 0, 1]])
+          @ np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+          @ np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]]))
+    R_ic, t_ic = Ri.T, -Ri.T @ np.array([x, y, z])
+    cam = np.array([10.0, 20.0, 0.0]) + R @ t_ic
+    heading = np.arctan2((R @ R_ic)[1, 0], (R @ R_ic)[0, 0])
+    T_ins_cam = np.linalg.inv(read_extrinsics_text(INS_EXTRINSICS, read_extrinsics))
+    got = camera_in_world(np.array([10.0]), np.array([20.0]), np.array([roll]), np.array([pitch]), np.array([yaw]),
+                          T_ins_cam)[0]
+    np.testing.assert_allclose(got, [cam[0], cam[1], heading], atol=1e-12)
+    level = camera_in_world(np.array([10.0]), np.array([20.0]), np.zeros(1), np.zeros(1), np.array([yaw]),
+                            T_ins_cam)[0]
+    # yaw alone (the old rule) misses the tilted lever arm (1.19 m up × 2° ≈ 4 cm) by centimetres
+    assert np.linalg.norm(level[:2] - got[:2]) > 0.03
+
+
+def read_extrinsics_text(text, reader):
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "ins.txt"
+        f.write_text(text)
+        return reader(f)

@@ -11,7 +11,9 @@ float64: u block then v block, 0-based, per undistorted pixel), ``extrinsics/ins
 Ground truth: our own interpolation at image times (linear northing/easting, angle-aware yaw; the SDK's
 interpolation returns the lower bracketing pose because of an integer division), RTK yaw offset checked per
 file against the velocity heading (0 or 3π/2, logged), the INS→camera lever arm, then ENU (x = easting,
-y = northing, yaw = π/2 − yaw_NED). Odometry: VO rows with ``t_{k−1} < source ≤ t_k`` composed, as
+y = northing, yaw = π/2 − yaw_NED). The INS → camera step is the SDK's full SE(3) chain
+``interpolated INS · inv(T_ins)`` with the INS roll and pitch (:func:`camera_in_world`), projected to the
+plane afterwards. Odometry: VO rows with ``t_{k−1} < source ≤ t_k`` composed, as
 ``(x, −y, −yaw)``. The route is restricted to the segment common to all traversals (automatic: frames within
 ``overlap_radius`` of every other traversal; or a configured ``polygon``); every 10th query frame is
 evaluated (``query_stride``; the runner composes the skipped odometry).
@@ -27,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from topobench.datasets.common import DatasetFormatError, NamedSplitDataset, Problems, data_root, interpolate_poses
 from topobench.geometry import se2
@@ -92,7 +95,8 @@ def read_extrinsics(path: Path) -> np.ndarray:
 
 def read_pose_csv(path: Path, problems: Problems | None = None) -> dict[str, np.ndarray]:
     """``rtk.csv`` / ``ins.csv`` parsed **by header name** (the two files' columns are shifted by
-    ``ins_status``): timestamps as int64 µs, northing, easting, yaw (NED, clockwise from North), velocities."""
+    ``ins_status``): timestamps as int64 µs, northing, easting, yaw (NED, clockwise from North), velocities,
+    roll and pitch (zero where the file has no such columns)."""
     with open(path, newline="") as fh:
         reader = csv.reader(fh)
         header = [h.strip() for h in next(reader, [])]
@@ -100,6 +104,8 @@ def read_pose_csv(path: Path, problems: Problems | None = None) -> dict[str, np.
         if missing:
             raise DatasetFormatError(f"{path}:1: header lacks {', '.join(missing)} (got {', '.join(header)})")
         idx = {c: header.index(c) for c in POSE_COLUMNS}
+        # roll and pitch (both files have them): the INS → camera chain is a full SE(3); without them, level
+        tilt = [header.index(c) for c in ("roll", "pitch")] if {"roll", "pitch"} <= set(header) else []
         rows: list[tuple] = []
         for n, row in enumerate(reader, 2):
             if not row:
@@ -107,6 +113,7 @@ def read_pose_csv(path: Path, problems: Problems | None = None) -> dict[str, np.
             try:
                 ts = int(row[idx["timestamp"]])
                 vals = [float(row[idx[c]]) for c in POSE_COLUMNS[1:]]
+                rp = [float(row[k]) for k in tilt] or [0.0, 0.0]
             except (ValueError, IndexError):
                 raise DatasetFormatError(f"{path}:{n}: malformed row {','.join(row)[:80]!r}") from None
             if not np.all(np.isfinite(vals)):
@@ -117,12 +124,26 @@ def read_pose_csv(path: Path, problems: Problems | None = None) -> dict[str, np.
                 if problems:
                     problems.add(f"{path.name} rows with duplicated or non-monotonic timestamps", f"line {n}")
                 continue
-            rows.append((ts, *vals))
+            rows.append((ts, *vals, *np.nan_to_num(rp)))
     if not rows:
         raise DatasetFormatError(f"{path}: no pose rows")
     a = np.array([r[1:] for r in rows], np.float64)
-    return {"t": np.array([r[0] for r in rows], np.int64), "north": a[:, 0], "east": a[:, 1], "yaw": a[:, 2],
-            "vn": a[:, 3], "ve": a[:, 4]}
+    out = {"t": np.array([r[0] for r in rows], np.int64), "north": a[:, 0], "east": a[:, 1], "yaw": a[:, 2],
+           "vn": a[:, 3], "ve": a[:, 4], "roll": a[:, 5], "pitch": a[:, 6]}
+    return out
+
+
+def camera_in_world(north: NDArray, east: NDArray, roll: NDArray, pitch: NDArray, yaw: NDArray,
+                    T_ins_cam: NDArray) -> NDArray[np.float64]:
+    """The SDK chain ``T_world_ins · inv(T_ins)`` (``T_ins_cam = inv(extrinsics/ins.txt)``) as a full SE(3) per
+    pose — ``T_world_ins = [Rz(yaw) Ry(pitch) Rx(roll) | (north, east, 0)]`` in NED — projected to the plane
+    afterwards: (north, east, heading of the camera/vehicle x axis, clockwise from North). Rotating the lever
+    arm by yaw alone (as before) dropped roll and pitch: ~4 cm at 2° tilt for the RobotCar lever arm."""
+    out = np.zeros((len(north), 3))
+    for i in range(len(north)):
+        T = _se3(north[i], east[i], 0.0, roll[i], pitch[i], yaw[i]) @ T_ins_cam
+        out[i] = T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])
+    return out
 
 
 def rtk_yaw_offset(p: dict[str, np.ndarray], min_speed: float = 2.0) -> tuple[float, float]:
@@ -325,17 +346,17 @@ class RobotCarDataset(NamedSplitDataset):
         pose_ins, ok = interpolate_poses(t_s, ned, q_s, self.max_gap_us / 1e6)
         if (~ok).any():
             probs.add(f"frames outside the {source} time range or in a gap", f"{ts[~ok][0]}.png", int((~ok).sum()))
+        # roll and pitch at the same times (angle-aware linear interpolation, as the yaw)
+        rp = [np.interp(q_s, t_s, np.unwrap(p[k])) for k in ("roll", "pitch")]
         ts, pose_ins = ts[ok], pose_ins[ok]
+        roll, pitch = rp[0][ok], rp[1][ok]
         # INS → camera lever arm (extrinsics/ins.txt is the INS pose in the camera/vehicle frame)
         ext = self.sdk / "extrinsics" / "ins.txt"
         if not ext.exists():
             raise UserError(f"robotcar: missing {ext} (the INS lever arm). {HINT}")
         T_ins_cam = np.linalg.inv(read_extrinsics(ext))
-        arm, dyaw = T_ins_cam[:2, 3], np.arctan2(T_ins_cam[1, 0], T_ins_cam[0, 0])
-        c, s = np.cos(pose_ins[:, 2]), np.sin(pose_ins[:, 2])
-        north = pose_ins[:, 0] + c * arm[0] - s * arm[1]
-        east = pose_ins[:, 1] + s * arm[0] + c * arm[1]
-        enu = np.stack([east, north, se2.wrap(np.pi / 2 - (pose_ins[:, 2] + dyaw))], axis=1)
+        cam_ned = camera_in_world(pose_ins[:, 0], pose_ins[:, 1], roll, pitch, pose_ins[:, 2], T_ins_cam)
+        enu = np.stack([cam_ned[:, 1], cam_ned[:, 0], se2.wrap(np.pi / 2 - cam_ned[:, 2])], axis=1)
         vo_t, vo_steps = read_vo(folder / "vo" / "vo.csv")
         steps = np.zeros((len(ts), 3))
         no_vo = 0
