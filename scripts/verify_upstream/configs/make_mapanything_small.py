@@ -10,9 +10,8 @@ import sys
 from pathlib import Path
 
 import hydra
-from omegaconf import OmegaConf
-
 from mapanything.models import resolve_special_float
+from omegaconf import OmegaConf
 
 hydra.initialize_config_dir(version_base=None, config_dir=str(Path(sys.argv[1]).resolve()))
 cfg = hydra.compose(config_name="train", overrides=["model=mapanything", "machine=default"])

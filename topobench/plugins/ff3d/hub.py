@@ -305,8 +305,9 @@ class HubFF3D(TorchDevice, FF3DModel):
     def _tensor01(images: list[np.ndarray], size: tuple[int, int], resample: str = "bicubic"):
         """uint8 RGB → (N, 3, H, W) float in [0, 1] at ``size`` (W, H), resampled with PIL's ``resample`` filter
         ("bicubic": VGGT's and ZipMap's loaders; "lanczos": π³'s) — the upstream loaders' own resampler: cv2's
-        cubic / Lanczos-4 do not low-pass when downscaling and differed from them by up to tens of grey levels
-        on edges (scripts/verify_upstream/resampling.py)."""
+        cubic / Lanczos-4 (used before) differed from them by up to 20 grey levels (mean 0.4–0.7) upscaling
+        320 × 240 views and up to ~110 (mean ~3) downscaling 1280 × 960 ones, as they do not low-pass
+        (scripts/verify_upstream/resampling.py); with PIL the adapter's input equals the loader's exactly."""
         import torch
 
         arr = [im if (im.shape[1], im.shape[0]) == size else pil_resize(im, size, resample) for im in images]

@@ -1,0 +1,39 @@
+"""The FF3D adapters against the REAL upstream packages (scripts/verify_upstream/ff3d_families.py), beside the
+stand-in tests of test_ff3d_adapters.py. Each family is skipped, with the reason, where its package is not
+installed (a fresh CI machine); ``benchmarks/gpu_check.sh`` and a scratch environment with the packages run them.
+Random initialisation, CPU, three rendered views; slow (a 1B network's forward pass on CPU)."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts" / "verify_upstream"))
+import ff3d_families as V  # noqa: E402
+
+#: the modules each check imports (the package and what its own loaders need)
+NEEDS = {"vggt": ["vggt"], "zipmap": ["zipmap", "vggt"], "pi3": ["pi3", "plyfile"], "pi3x": ["pi3", "plyfile"],
+         "mapanything": ["mapanything", "uniception"], "fast3r": ["fast3r", "lightning"],
+         "dust3r": ["dust3r", "roma"]}
+
+
+def _missing(preset):
+    return [m for m in NEEDS[preset] if importlib.util.find_spec(m) is None]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", sorted(NEEDS))
+def test_adapter_reads_the_outputs_as_the_package_does(preset):
+    miss = _missing(preset)
+    if miss:
+        pytest.skip(f"{preset}: upstream package not installed ({', '.join(miss)}); see README "
+                    f"'Verified against upstream'")
+    res = V.run(preset)
+    assert res["status"] == "ok", res.get("trace", res["status"])
+    if "max_pixel_diff" in res:   # the upstream loader's input, pixel for pixel
+        assert res["max_pixel_diff"] <= 1.0, res
+        assert res["input_shape_ours"] == res["input_shape_upstream"], res
+    # the same poses as upstream's own post-processing, and clearly not the inverted convention
+    assert res["rot_deg"] < 0.1 and res["trans_rel"] < 1e-3, res
+    assert res["rot_deg_if_inverted"] > 10 * max(res["rot_deg"], 0.01) or res["trans_rel_if_inverted"] > 1e-2, res
