@@ -10,9 +10,9 @@ Rules checked:
 1. no import circle among ``topobench`` modules;
 2. ``topobench/leaderboard`` and ``topobench/localization`` (stored results and shared science) import nothing
    from ``topobench.plugins`` or the CLI (``topobench.harness.cli``, ``topobench.cli``);
-3. plugins (``topobench.plugins``, ``topobench.datasets``) import from ``topobench.harness`` only its specs and
-   errors (so never the CLI, the cache or the scheduler); the built-in plugin's ``Registry`` annotation is a
-   TYPE_CHECKING import.
+3. plugins (``topobench.plugins``, ``topobench.datasets``) import from ``topobench.harness`` only its specs,
+   errors and hook specification (``hookimpl``), so never the CLI, the cache or the scheduler; the built-in
+   plugin's ``Registry`` annotation is a TYPE_CHECKING import.
 
 Known violations that other work still has to remove are listed in :data:`KNOWN`, each with its issue: the
 test fails on any violation not listed there, and on a listed one that has disappeared (so the list shrinks).
@@ -40,7 +40,7 @@ FROM_SHARED = ("topobench.leaderboard", "topobench.localization")
 PLUGINS = ("topobench.plugins", "topobench.datasets")
 CLI = ("topobench.harness.cli", "topobench.cli")
 #: what a plugin may import from the harness
-PLUGIN_API = ("topobench.harness.specs", "topobench.harness.errors")
+PLUGIN_API = ("topobench.harness.specs", "topobench.harness.errors", "topobench.harness.hookspecs")
 
 
 def _under(name: str, prefixes: tuple[str, ...]) -> bool:

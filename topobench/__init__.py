@@ -5,7 +5,7 @@ only by the plugin or command that needs them.
 """
 
 from topobench._version import __version__
-from topobench.harness.specs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
+from topobench.harness.hookspecs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
 
 __all__ = ["hookimpl", "__version__", "load_results", "load_frames"]
 

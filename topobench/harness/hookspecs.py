@@ -10,7 +10,8 @@ if TYPE_CHECKING:
     from topobench.harness.registry import Registry
 
 hookspec = pluggy.HookspecMarker("topobench")
-from topobench.harness.specs import hookimpl  # noqa: E402,F401 - defined with the plugin interfaces
+hookimpl = pluggy.HookimplMarker("topobench")
+"""Decorator for plugin hook implementations (``topobench.hookimpl``): ``@hookimpl def topobench_register(...)``."""
 
 
 @hookspec

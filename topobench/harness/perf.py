@@ -250,9 +250,9 @@ def filter_latency(counts: Sequence[int] = (50, 100, 200, 500, 1000, 2000), *, r
 
 def plot_filter_latency(rows: Sequence[dict[str, Any]], path: Path, title: str = "") -> Path:
     """Step latency against N_p, this machine (median, P90 band) beside the paper's figure, log-log."""
-    from topobench.leaderboard.plots import _figure, _save
+    from topobench.leaderboard.plots import new_figure, save_figure
 
-    plt, fig = _figure(6.0, 4.2)
+    plt, fig = new_figure(6.0, 4.2)
     ax = fig.add_subplot(1, 1, 1)
     n = [r["n_particles"] for r in rows]
     ax.plot(n, [r["median_ms"] for r in rows], "o-", color="tab:blue", label="topobench, median")
@@ -273,7 +273,7 @@ def plot_filter_latency(rows: Sequence[dict[str, Any]], path: Path, title: str =
     ax.legend(fontsize=8)
     if title:
         ax.set_title(title, fontsize=9)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 class _TimedFF3D:

@@ -15,14 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pluggy
 from numpy.typing import NDArray
 
-hookimpl = pluggy.HookimplMarker("topobench")
-"""Decorator for plugin hook implementations (``topobench.hookimpl``): ``@hookimpl def topobench_register(...)``."""
-
 __all__ = [
-    "hookimpl",
     "Descriptor",
     "FF3DModel",
     "FF3DFailure",

@@ -196,14 +196,22 @@ def check_names(flag: str, given: Iterable[str], known: Sequence[str], what: str
 
 
 def writable_dir(path: Path, flag: str) -> Path:
-    """Make sure ``path`` is (or can become) a directory this process can write into: created if missing, a
-    probe file written and removed. One line naming the flag and the path otherwise."""
+    """Make sure ``path`` is (or can become) a directory this process can write into: a probe file written
+    and removed in it or, when it is missing, in the nearest existing folder above it (nothing is created).
+    One line naming the flag and the path otherwise."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UserError(f"{flag} {path}: exists and is not a directory")
+    # probe the directory, or the nearest existing folder above it: nothing is created before the work starts
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise UserError(f"{flag} {path}: {probe} is not a directory")
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(prefix=".write-probe-", dir=path):
+        with tempfile.TemporaryFile(prefix=".write-probe-", dir=probe):
             pass
     except OSError as exc:
         raise UserError(f"{flag} {path}: not a writable directory ({exc.strerror or exc})") from None

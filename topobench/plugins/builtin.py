@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from topobench.harness.specs import hookimpl
+from topobench.harness.hookspecs import hookimpl
 
 if TYPE_CHECKING:   # annotations only: the registry imports this module when it builds itself
     from topobench.harness.registry import Registry
