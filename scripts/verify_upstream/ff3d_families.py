@@ -228,7 +228,8 @@ def check_mapanything(preset: str, imgs) -> dict[str, Any]:
     dt = time.time() - t0
     rec.close()
     del model.infer
-    views_ours = rec.calls[-1][0][0]
+    args, kwargs, _ = rec.calls[-1]
+    views_ours = args[0] if args else next(iter(kwargs.values()))   # infer calls forward with a keyword
     with tempfile.TemporaryDirectory() as tmp:
         views_up = load_images(write_pngs(imgs, Path(tmp)))
     diff = max(pixels(a["img"], b["img"]) for a, b in zip(views_ours, views_up, strict=True))
