@@ -4,7 +4,9 @@ Absolute timings on shared CI machines are noise, so the gate is relative and sa
 into a temporary ``git worktree``, and the *same* benchmark files (this checkout's ``benchmarks/``) run
 against both revisions' code (``PYTHONPATH`` points at each tree), interleaved base/head/base/head so slow
 phases of the machine hit both. A benchmark fails when the ratio of its medians (head / base, pooled over
-the rounds) exceeds ``threshold`` **and** a confirming rerun of just that benchmark agrees. Each sample
+the rounds) exceeds ``threshold`` **and** confirming reruns of just that benchmark agree (the median of
+:data:`CONFIRM_PAIRS` interleaved base/head pairs exceeds it too: measured here, identical code gave a
+"confirmed" 1.33× from a single pair, because this VM's noise hits whole processes). Each sample
 lasts at least ``min_time`` seconds (pytest-benchmark batches sub-millisecond calls to reach it).
 """
 
@@ -23,6 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+
+#: interleaved base/head pairs of a confirming rerun; the median pair ratio must exceed the threshold
+CONFIRM_PAIRS = 3
 
 __all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult", "ff3d_latency", "PAPER_FILTER_MS",
            "machine_description", "filter_latency", "plot_filter_latency"]
@@ -123,16 +128,22 @@ def perf_compare(repo: Path, base_rev: str, *, bench_dir: Path | None = None, th
             res.head_ms = {k: 1e3 * _median(v) for k, v in pooled["head"].items()}
             res.new = sorted(k for k in pooled["head"] if k not in pooled["base"])
             res.suspects = sorted(k for k, v in res.ratios.items() if v > threshold)
-            for k in res.suspects:  # confirming rerun, again interleaved
+            for k in res.suspects:  # confirming reruns, again interleaved: CONFIRM_PAIRS base/head pairs
                 line(f"  confirming {k} (ratio {res.ratios[k]:.2f})")
-                again = {name: run_suite(root, bench_dir, Path(tmp) / f"confirm-{name}.json",
-                                         select=k.split("::")[-1].split("[")[0], min_time=min_time,
-                                         max_time=max_time, min_rounds=10)
-                         for name, root in (("base", base_tree), ("head", repo))}
-                ratio = compare_medians({k: again["base"].get(k, [])} if k in again["base"] else {},
-                                        {k: again["head"].get(k, [])} if k in again["head"] else {}).get(k)
-                if ratio is not None and ratio > threshold:
-                    res.failed[k] = ratio
+                pair_ratios = []
+                for c in range(CONFIRM_PAIRS):
+                    again = {name: run_suite(root, bench_dir, Path(tmp) / f"confirm{c}-{name}.json",
+                                             select=k.split("::")[-1].split("[")[0], min_time=min_time,
+                                             max_time=max_time, min_rounds=10)
+                             for name, root in (("base", base_tree), ("head", repo))}
+                    ratio = compare_medians({k: again["base"].get(k, [])} if k in again["base"] else {},
+                                            {k: again["head"].get(k, [])} if k in again["head"] else {}).get(k)
+                    if ratio is not None:
+                        pair_ratios.append(ratio)
+                # a regression slows every pair; this VM's noise is per process (a whole run lands in a slow
+                # phase), so one pair alone confirmed noise: the median pair must exceed the threshold
+                if pair_ratios and _median(pair_ratios) > threshold:
+                    res.failed[k] = _median(pair_ratios)
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(base_tree)],
                            capture_output=True)
