@@ -29,7 +29,7 @@ def run_bench(*args, env=None, cwd=None, timeout=600):
     """Run the real ``bench`` console entry (as a subprocess) and return the CompletedProcess."""
     e = dict(os.environ)
     e.update(env or {})
-    return subprocess.run([sys.executable, "-m", "topobench.harness.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "topobench.cli", *map(str, args)], capture_output=True,
                           text=True, env=e, cwd=cwd, timeout=timeout)
 
 

@@ -50,8 +50,8 @@ def test_plot_map_draws_the_topometric_map(tmp_path):
 
 
 def test_every_sweep_names_a_real_config_key_and_valid_values():
-    from topobench.harness.cli import SWEEPS
     from topobench.harness.config import resolve
+    from topobench.harness.sweeps import SWEEPS
 
     for name, (key, values) in SWEEPS.items():
         section, _, field = key.partition(".")

@@ -312,7 +312,7 @@ def test_replay_paths_agree_at_other_particle_counts(fixture_stream, n_particles
 def test_bench_perf_filter_reports_the_paper_axis(tmp_path, capsys, fixture_stream):
     import json
 
-    from topobench.harness.cli import main
+    from topobench.cli import main
 
     out = tmp_path / "pf.png"
     assert main(["perf", "filter", "--particles", "50,200", "--repeat", "1", "-o", str(out),

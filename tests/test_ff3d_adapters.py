@@ -706,7 +706,7 @@ def test_zipmap_refuses_missing_tensors_and_reports_unexpected_ones(monkeypatch,
     with pytest.raises(UserError, match="ff3d.compile"):
         hub.create("zipmap", weights=str(extra), compile="sometimes")
     # bench weights verify loads it through the adapter (in process: the stand-in package lives here)
-    from topobench.harness.cli import main
+    from topobench.cli import main
 
     (tmp_path / "w" / "zipmap").mkdir(parents=True)
     (tmp_path / "w" / "zipmap" / "checkpoint_aff_inv.pt").write_bytes(short.read_bytes())

@@ -9,7 +9,7 @@ Rules checked:
 
 1. no import circle among ``topobench`` modules;
 2. ``topobench/leaderboard`` and ``topobench/localization`` (stored results and shared science) import nothing
-   from ``topobench.plugins`` or the CLI (``topobench.harness.cli``, ``topobench.cli``);
+   from ``topobench.plugins`` or the CLI (``topobench.cli``, ``topobench.cli``);
 3. plugins (``topobench.plugins``, ``topobench.datasets``) import from ``topobench.harness`` only its specs,
    errors and hook specification (``hookimpl``), so never the CLI, the cache or the scheduler; the built-in
    plugin's ``Registry`` annotation is a TYPE_CHECKING import.
@@ -38,7 +38,7 @@ KNOWN: dict[tuple[str, str], str] = {
 
 FROM_SHARED = ("topobench.leaderboard", "topobench.localization")
 PLUGINS = ("topobench.plugins", "topobench.datasets")
-CLI = ("topobench.harness.cli", "topobench.cli")
+CLI = ("topobench.cli", "topobench.cli")
 #: what a plugin may import from the harness
 PLUGIN_API = ("topobench.harness.specs", "topobench.harness.errors", "topobench.harness.hookspecs")
 

@@ -30,7 +30,7 @@ def test_table_fits_an_80_column_pipe_and_a_wide_terminal():
     assert max(len(ln) for ln in _table_lines(wide.stdout)) <= MAX_WIDTH
     assert max(len(ln) for ln in _table_lines(wide.stdout)) > 80      # a wide terminal shows more description
     # a real wide terminal (its size from the pty, no COLUMNS)
-    rc, screen = run_on_pty([sys.executable, "-m", "topobench.harness.cli", "plugins"], cols=200)
+    rc, screen = run_on_pty([sys.executable, "-m", "topobench.cli", "plugins"], cols=200)
     assert rc == 0
     assert 80 < max(len(ln) for ln in _table_lines(screen.replace("\r", ""))) <= MAX_WIDTH
 

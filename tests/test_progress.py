@@ -96,7 +96,7 @@ def test_bench_run_piped_is_plain_and_on_a_terminal_shows_the_grid_bar(tmp_path)
     assert re.search(r"^    AUC [\d.]+  e_p median", proc.stderr, re.M)
     assert "finished 1 run(s), 0 failed" in proc.stderr
     # on a terminal, the same grid through the scheduler (resumed: nothing recomputed) draws the runs bar
-    rc, screen = run_on_pty([sys.executable, "-m", "topobench.harness.cli", *map(str, args), "--workers", "2"])
+    rc, screen = run_on_pty([sys.executable, "-m", "topobench.cli", *map(str, args), "--workers", "2"])
     assert rc == 0, screen[-2000:]
     assert re.search(r"runs: 100%\|.*\| 1/1 .*0 ok, 0 failed, 1 skipped", screen), screen[-2000:]
     kept = _lines(screen)

@@ -7,13 +7,19 @@ only by the plugin or command that needs them.
 from topobench._version import __version__
 from topobench.harness.hookspecs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
 
-__all__ = ["hookimpl", "__version__", "load_results", "load_frames"]
+__all__ = ["hookimpl", "__version__", "load_results", "load_frames", "run_grid", "GridOptions", "GridReport"]
+
+#: lazily imported public names → their module
+_LAZY = {"load_results": "topobench.notebook", "load_frames": "topobench.notebook",
+         "run_grid": "topobench.harness.api", "GridOptions": "topobench.harness.api",
+         "GridReport": "topobench.harness.api"}
 
 
 def __getattr__(name: str):
-    """``topobench.load_results`` / ``load_frames`` (the notebook API) import pandas on first use only."""
-    if name in ("load_results", "load_frames"):
-        from topobench import notebook
+    """``topobench.load_results`` / ``load_frames`` (the notebook API) and ``run_grid`` (``bench run`` as a
+    call) import their dependencies on first use only."""
+    if name in _LAZY:
+        import importlib
 
-        return getattr(notebook, name)
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'topobench' has no attribute {name!r}")

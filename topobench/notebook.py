@@ -46,9 +46,12 @@ def _matches(value: Any, wanted: Any, field: str) -> bool:
     return value == wanted or str(value) == str(wanted)
 
 
-def select_runs(runs: Iterable[RunResult], where: Mapping[str, Any] | None = None) -> list[RunResult]:
+def select_runs(runs: Iterable[RunResult], where: Mapping[str, Any] | None = None, *,
+                option: str | None = None) -> list[RunResult]:
     """The runs whose flat fields (``method``, ``query``, ``seed``, ``config.filter.alpha``, metrics, …) match
-    ``where``: field → a value (compared as is or as text), a list of values (any of them), or a predicate."""
+    ``where``: field → a value (compared as is or as text), a list of values (any of them), or a predicate.
+    An unknown field is a :class:`~topobench.harness.errors.UserError` naming ``option`` (e.g. ``--where``,
+    as ``bench plot`` and ``bench report`` say it) or ``where``."""
     from topobench.harness.errors import UserError
 
     out = []
@@ -56,7 +59,8 @@ def select_runs(runs: Iterable[RunResult], where: Mapping[str, Any] | None = Non
         row = r.flat()
         for k in where or {}:
             if k not in row:
-                raise UserError(f"where {k!r}: no such field; fields: {', '.join(sorted(row))}")
+                what = f"{option} {k}" if option else f"where {k!r}"
+                raise UserError(f"{what}: no such field; fields: {', '.join(sorted(row))}")
         if all(_matches(row[k], v, k) for k, v in (where or {}).items()):
             out.append(r)
     return out

@@ -29,7 +29,7 @@ class Proc:
 def bench(tmp_path, monkeypatch, capsys):
     """``bench`` in this process, in an empty working directory with an empty cache (a rejected command must
     leave both empty: no world generated, nothing written)."""
-    from topobench.harness.cli import main
+    from topobench.cli import main
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("TOPOBENCH_CACHE", str(tmp_path / "cache"))

@@ -131,7 +131,7 @@ def _interrupt_when(args, needle: str, tmp_path, env=None, timeout: float = 240)
     process group) once ``needle`` appears on stderr; returns (exit code, stderr)."""
     err = tmp_path / "stderr.txt"
     with open(err, "w") as fh:
-        proc = subprocess.Popen([sys.executable, "-m", "topobench.harness.cli", *map(str, args)], stdout=fh,
+        proc = subprocess.Popen([sys.executable, "-m", "topobench.cli", *map(str, args)], stdout=fh,
                                 stderr=fh, start_new_session=True, env={**os.environ, **(env or {})})
     deadline = time.monotonic() + timeout
     while needle not in err.read_text() and proc.poll() is None and time.monotonic() < deadline:

@@ -9,9 +9,9 @@ import pytest
 
 from tests.conftest import run_bench
 from tests.faults.conftest import SMALL, one_line_error
-from topobench.harness.cli import SWEEPS
 from topobench.harness.config import DEFAULTS, flatten, resolve
 from topobench.harness.errors import UserError
+from topobench.harness.sweeps import SWEEPS
 from topobench.harness.validate import CORE_SPECS
 
 

@@ -84,6 +84,9 @@ class Registry:
         self._entries: dict[str, dict[str, Entry]] = {k: {} for k in KINDS}
         self.broken: list[tuple[str, str]] = []
         self._package = ("topobench", _own_version())
+        #: the plugin manager and its plugins as ``(name, module, (package, version))``, in registration order
+        self._pm: pluggy.PluginManager | None = None
+        self._plugins: list[tuple[str, Any, tuple[str, str]]] = []
 
     # --------------------------------------------------------------------- registration (the hook's API)
     def _add(self, kind: str, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None,
@@ -139,6 +142,24 @@ class Registry:
     def create(self, kind: str, name: str, **overrides: Any) -> Any:
         return self.get(kind, name).create(**overrides)
 
+    # --------------------------------------------------------------------- further hooks
+    def call_each(self, hook: str, **kwargs: Any) -> None:
+        """Fire ``hook`` (a hook specification of :mod:`topobench.harness.hookspecs`) plugin by plugin, in the
+        order of registration. A third-party plugin whose implementation raises is reported as broken (a
+        warning; fatal with ``TOPOBENCH_STRICT_PLUGINS=1``) and the others still run; the built-in
+        plugin's failure is raised."""
+        if self._pm is None:
+            return
+        pm = self._pm
+        for name, plugin, pkg in self._plugins:
+            caller = pm.subset_hook_caller(hook, remove_plugins=[p for p in pm.get_plugins() if p is not plugin])
+            try:
+                caller(**kwargs)
+            except Exception as exc:  # noqa: BLE001 - any error of a third-party plugin
+                if name == "topobench":
+                    raise
+                _report_broken(self, f"{name} ({pkg[0]} {pkg[1]})", exc)
+
 
 def _own_version() -> str:
     from topobench._version import __version__
@@ -189,7 +210,10 @@ def build_registry(*, entry_points: bool = True) -> Registry:
             if plugin is builtin:
                 raise
             _report_broken(registry, f"{name} ({pkg[0]} {pkg[1]})", exc)
+            continue
+        registry._plugins.append((name, plugin, pkg))
     registry._package = ("topobench", _own_version())
+    registry._pm = pm
     return registry
 
 
@@ -197,6 +221,8 @@ def _report_broken(registry: Registry, label: str, exc: BaseException) -> None:
     msg = f"{type(exc).__name__}: {exc}"
     if _strict():
         raise UserError(f"plugin {label} failed to load: {msg}") from exc
+    if (label, msg) in registry.broken:   # a hook fired again (a parser built twice in one process)
+        return
     registry.broken.append((label, msg))
     warnings.warn(f"topobench plugin {label} failed to load and was skipped: {msg}", PluginLoadWarning,
                   stacklevel=2)

@@ -47,6 +47,13 @@ class RunSpec:
     seed: int | None
     sets: dict[str, str] = field(default_factory=dict)
 
+    @classmethod
+    def probe(cls, method: str, descriptor: str, ff3d: str | None, dataset: str, sets: dict[str, str],
+              seed: int | None = 0) -> RunSpec:
+        """A run without a query: what resolves a configuration and creates plugins before the grid (the
+        validation pass, ``--show-config``, a map or a dataset on its own)."""
+        return cls(method, descriptor, ff3d, dataset, "", seed, sets)
+
     def label(self) -> str:
         seed = "det" if self.seed is None else f"seed {self.seed}"
         return f"{self.method} / {self.descriptor} / {self.ff3d or '-'} / {self.dataset}:{self.query} / {seed}"

@@ -1,0 +1,28 @@
+"""What the command modules share: the one-line-error parser class and the defaults of the grid flags."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import NoReturn
+
+from topobench.harness.api import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, DEFAULT_METHODS
+from topobench.harness.errors import UserError
+
+__all__ = ["Parser", "DEFAULT_METHODS", "DEFAULT_DESCRIPTOR", "DEFAULT_FF3D", "DEFAULT_DATASET", "to_stderr",
+           "Subparsers"]
+
+#: what each command module's ``add_parser`` receives (``ArgumentParser.add_subparsers``'s result)
+Subparsers = argparse._SubParsersAction
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (``bench: error: …``, exit code 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UserError(f"{message} (see '{self.prog} --help')")
+
+
+def to_stderr(text: str) -> None:
+    """The ``line`` callback of the library calls: progress notes and failures go to stderr."""
+    print(text, file=sys.stderr)

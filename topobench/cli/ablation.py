@@ -1,0 +1,41 @@
+"""``bench ablation``: one of the paper's sweeps, its table and figure (:func:`topobench.harness.sweeps.run`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from topobench.cli._common import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, Subparsers, to_stderr
+
+
+def add_parser(sub: Subparsers) -> None:
+    from topobench.harness.sweeps import names
+
+    ab = sub.add_parser("ablation", help="a paper sweep (particles, alpha, diversity, descriptor, ff3d; references: "
+                        "d_min, not in the paper) + figure",
+                        description="Run one of the paper's sweeps through the scheduler and caches, write its table "
+                        "and figure under --out, and say what was skipped or reduced.")
+    ab.add_argument("sweep", choices=names())
+    ab.add_argument("--values", help="comma list replacing the sweep's values / plugins (labelled reduced)")
+    for flag, default in (("--method", "ours"), ("--descriptor", DEFAULT_DESCRIPTOR), ("--ff3d", DEFAULT_FF3D),
+                          ("--dataset", DEFAULT_DATASET), ("--query", ""), ("--seeds", "0,1,2")):
+        ab.add_argument(flag, default=default, help=f"as for run (default {default or 'all'})")
+    ab.add_argument("--set", action="append", metavar="KEY=VALUE")
+    ab.add_argument("--out", help="results directory (default results/ablation-<sweep>)")
+    ab.add_argument("--workers", default="auto")
+    for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
+        ab.add_argument(flag)
+    ab.set_defaults(func=cmd_ablation)
+
+
+def cmd_ablation(args: argparse.Namespace) -> int:
+    """A paper sweep through the scheduler and caches: its table (markdown) and figure (PNG and SVG)."""
+    from topobench.harness import sweeps
+    from topobench.harness.api import GridOptions
+
+    result = sweeps.run(args.sweep, args.values, GridOptions.of(args, out="results"), out=args.out,
+                        line=to_stderr)
+    if not result.results:
+        return result.exit_code
+    print(result.text)
+    print(f"\nwrote {result.table_path}" + "".join(f", {f}" for f in result.figures))
+    return result.exit_code
