@@ -1,11 +1,10 @@
 """The perceptual-aliasing case study: episode selection from ground truth + VPR (hand-worked cases), the
-window statistics, and `bench aliasing` end to end on a small synthetic world."""
+window statistics (`bench aliasing` end to end: tests/cli/test_aliasing.py)."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from tests.conftest import run_bench
 from topobench.leaderboard import aliasing as A
 
 
@@ -65,19 +64,3 @@ def test_window_stats_and_summary():
     rows = A.summarise([R("ours", 0, 0.0), R("ours", 1, 2.0), R("vpr-ff3d", None, 1.0)], ep)
     assert [(r["method"], r["runs"]) for r in rows] == [("ours", 2), ("vpr-ff3d", 1)]
     assert rows[0]["ep_median"] == pytest.approx(5.0) and rows[1]["ep_median"] == pytest.approx(5.0)
-
-
-def test_bench_aliasing_end_to_end(tmp_path):
-    out = tmp_path / "al"
-    proc = run_bench("aliasing", "--query", "night", "--set", "dataset.route_fraction=0.12", "--seeds", "0",
-                     "--context", "5", "--out", out, "--workers", "1", "--quiet")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    md = (out / "aliasing.md").read_text()
-    assert "Selected from ground truth and global VPR only" in md and "| ours" in md and "| vpr-ff3d" in md
-    for name in ("aliasing-errors.png", "aliasing-errors.svg", "aliasing-references.png"):
-        assert (out / name).stat().st_size > 5000, name
-    # the runs are ordinary results: the leaderboard reads them
-    lb = run_bench("leaderboard", out / "runs")
-    assert lb.returncode == 0 and "vpr-ff3d" in lb.stdout
-    bad = run_bench("aliasing", "--query", "nope", "--set", "dataset.route_fraction=0.12", "--out", tmp_path / "x")
-    assert bad.returncode == 2 and "has queries" in bad.stderr

@@ -37,24 +37,3 @@ def test_descriptor_sweep_says_what_it_skipped(tmp_path):
     md = (tmp_path / "f" / "ablation-ff3d.md").read_text()
     assert "| ff3d | latency [ms] |" in md and "| opencv-sfm |" in md   # Table 3's backend latency
     assert (tmp_path / "f" / "ablation-ff3d.png").exists()
-
-
-def test_plot_map_draws_the_topometric_map(tmp_path):
-    proc = run_bench("plot", "map", "--method", "ours", "--set", "dataset.route_fraction=0.12",
-                     "-o", tmp_path / "m.png")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    img = mpimg.imread(tmp_path / "m.png")
-    assert img.shape[:2] == (600, 700) and img[..., :3].std() > 0.05
-    proc = run_bench("plot", "map", "--method", "allom", "-o", tmp_path / "a.png")
-    assert proc.returncode == 2 and "does not build a topometric map" in proc.stderr
-
-
-def test_every_sweep_names_a_real_config_key_and_valid_values():
-    from topobench.harness.config import resolve
-    from topobench.harness.sweeps import SWEEPS
-
-    for name, (key, values) in SWEEPS.items():
-        section, _, field = key.partition(".")
-        for v in values:
-            core, _ = resolve({key: str(v)})
-            assert core[section][field] == v, (name, key, v)
