@@ -10,7 +10,7 @@ from topobench.harness.api import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_F
 from topobench.harness.errors import UserError
 
 __all__ = ["Parser", "DEFAULT_METHODS", "DEFAULT_DESCRIPTOR", "DEFAULT_FF3D", "DEFAULT_DATASET", "to_stderr",
-           "Subparsers"]
+           "Subparsers", "add_grid_flags"]
 
 #: what each command module's ``add_parser`` receives (``ArgumentParser.add_subparsers``'s result)
 Subparsers = argparse._SubParsersAction
@@ -21,6 +21,18 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         raise UserError(f"{message} (see '{self.prog} --help')")
+
+
+def add_grid_flags(parser: argparse.ArgumentParser, out_help: str, *, quiet: bool = False) -> None:
+    """The grid flags a command that runs a grid shares with ``bench run`` (without their help texts):
+    ``--set``, ``--out``, ``--workers`` (and ``--quiet``), where the data and the cache lie, GPUs, Ray."""
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE")
+    parser.add_argument("--out", help=out_help)
+    parser.add_argument("--workers", default="auto")
+    if quiet:
+        parser.add_argument("--quiet", action="store_true")
+    for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
+        parser.add_argument(flag)
 
 
 def to_stderr(text: str) -> None:

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from topobench.cli._common import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, Subparsers, to_stderr
+from topobench.cli._common import (
+    DEFAULT_DATASET,
+    DEFAULT_DESCRIPTOR,
+    DEFAULT_FF3D,
+    Subparsers,
+    add_grid_flags,
+    to_stderr,
+)
 
 
 def add_parser(sub: Subparsers) -> None:
@@ -19,11 +26,7 @@ def add_parser(sub: Subparsers) -> None:
     for flag, default in (("--method", "ours"), ("--descriptor", DEFAULT_DESCRIPTOR), ("--ff3d", DEFAULT_FF3D),
                           ("--dataset", DEFAULT_DATASET), ("--query", ""), ("--seeds", "0,1,2")):
         ab.add_argument(flag, default=default, help=f"as for run (default {default or 'all'})")
-    ab.add_argument("--set", action="append", metavar="KEY=VALUE")
-    ab.add_argument("--out", help="results directory (default results/ablation-<sweep>)")
-    ab.add_argument("--workers", default="auto")
-    for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
-        ab.add_argument(flag)
+    add_grid_flags(ab, "results directory (default results/ablation-<sweep>)")
     ab.set_defaults(func=cmd_ablation)
 
 

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from topobench.cli._common import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, Subparsers, to_stderr
+from topobench.cli._common import (
+    DEFAULT_DATASET,
+    DEFAULT_DESCRIPTOR,
+    DEFAULT_FF3D,
+    Subparsers,
+    add_grid_flags,
+    to_stderr,
+)
 
 
 def add_parser(sub: Subparsers) -> None:
@@ -26,12 +33,7 @@ def add_parser(sub: Subparsers) -> None:
     al.add_argument("--min-distance", type=float, default=0.0,
                     help="stricter: every retrieved image also ≥ this many metres from the true pose (default 0: off)")
     al.add_argument("--episode", type=int, default=0, help="which episode to analyse, longest first (default 0)")
-    al.add_argument("--set", action="append", metavar="KEY=VALUE")
-    al.add_argument("--out", help="output directory (default results/aliasing-<dataset>-<query>)")
-    al.add_argument("--workers", default="auto")
-    al.add_argument("--quiet", action="store_true")
-    for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
-        al.add_argument(flag)
+    add_grid_flags(al, "output directory (default results/aliasing-<dataset>-<query>)", quiet=True)
     al.set_defaults(func=cmd_aliasing)
 
 
