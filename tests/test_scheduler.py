@@ -196,3 +196,28 @@ def test_costliest_runs_start_first_and_ties_keep_the_grid_order():
     # vpr-ff3d (hint 2) first; ours (1) and the unloadable method (1 by default) in grid order; allom (0.1) last
     assert costliest_first(specs, range(len(specs))) == [2, 1, 3, 4, 0]
     assert costliest_first(specs, [3, 0]) == [3, 0]
+
+
+def test_resumed_runs_from_other_code_are_pointed_out(killed_grid):
+    """A run id hashes the configuration, not the code: a finished run is skipped on resume even if the code
+    has changed since. Results record the source hash, and ``bench run`` names the skipped runs that another
+    source produced (here: one result's recorded hash altered by hand), not the others."""
+    import json
+
+    from topobench.harness.integrity import code_sha256
+    from topobench.harness.scheduler import stale_runs
+
+    out, args, env, _, second = killed_grid
+    assert "other topobench code" not in second.stderr
+    runs = list(iter_results(out))
+    assert {r.provenance["code_sha256"] for r in runs} == {code_sha256()}
+    assert stale_runs(runs) == {}
+    victim = next(r for r in runs if r.run["method"] == "allom")
+    path = out / victim.run_id / "result.json"
+    data = json.loads(path.read_text())
+    data["provenance"]["code_sha256"] = "0" * 64
+    path.write_text(json.dumps(data))
+    assert set(stale_runs(list(iter_results(out)))) == {victim.run_id}
+    proc = run_bench(*args, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "warning: 1 of them were produced by other topobench code" in proc.stderr

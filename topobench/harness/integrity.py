@@ -26,7 +26,7 @@ def hash_file(path: str | os.PathLike[str]) -> str:
             h.update(chunk)
     return h.hexdigest()
 
-__all__ = ["file_sha256", "verified_hashes", "STAMP_NAME"]
+__all__ = ["file_sha256", "verified_hashes", "STAMP_NAME", "code_sha256"]
 
 STAMP_NAME = ".sha256-stamp.json"
 
@@ -93,3 +93,20 @@ def verified_hashes(root: Path, rels: Iterable[str]) -> tuple[dict[str, str], di
 def forget(root: Path) -> None:
     """Drop the stamp file of ``root`` (the files were replaced)."""
     (Path(root) / STAMP_NAME).unlink(missing_ok=True)
+
+
+_CODE: list[str] = []
+
+
+def code_sha256() -> str:
+    """The sha256 of topobench's own source (every ``.py`` file of the installed package, by relative path
+    and content), once per process (~0.01 s). A run id hashes the resolved configuration only, so a finished
+    run is skipped on resume even when the code that produced it has changed since; results record this hash
+    so that such runs can be pointed out (``bench run`` does)."""
+    if not _CODE:
+        root = Path(__file__).resolve().parents[1]
+        h = hashlib.sha256()
+        for f in sorted(root.rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        _CODE.append(h.hexdigest())
+    return _CODE[0]

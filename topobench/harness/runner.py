@@ -144,7 +144,10 @@ def _provenance(plugins: Mapping[str, Any]) -> dict[str, Any]:
     device = "cpu"
     if torch is not None and torch.cuda.is_available():
         device = torch.cuda.get_device_name(0)
-    return {"topobench_version": __version__, "git_sha": _git_sha(), "python": platform.python_version(),
+    from topobench.harness.integrity import code_sha256
+
+    return {"topobench_version": __version__, "git_sha": _git_sha(), "code_sha256": code_sha256(),
+            "python": platform.python_version(),
             "torch": getattr(torch, "__version__", None), "device": device, "plugins": dict(plugins),
             "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "host": socket.gethostname()}

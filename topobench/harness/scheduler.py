@@ -159,7 +159,28 @@ def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Ca
             todo.append(i)
     if done:
         line(f"  {len(done)} run(s) already finished in {out_dir} (resume; --rerun forces)")
+        stale = stale_runs(done)
+        if stale:
+            line(f"  warning: {len(stale)} of them were produced by other topobench code than this "
+                 f"({', '.join(sorted(stale)[:3])}{', …' if len(stale) > 3 else ''}): the run id hashes the "
+                 "configuration, not the code, so their results may differ from what this code computes "
+                 "(--rerun recomputes them)")
     return done, todo
+
+
+def stale_runs(results: Sequence[Any]) -> dict[str, str]:
+    """Run ids of stored results whose provenance records another topobench source than the running one
+    (:func:`~topobench.harness.integrity.code_sha256`; results from before it was recorded count as other
+    code), with the git commit they came from."""
+    from topobench.harness.integrity import code_sha256
+
+    here = code_sha256()
+    out = {}
+    for r in results:
+        prov = getattr(r, "provenance", None) or {}
+        if prov.get("code_sha256") != here:
+            out[r.run_id] = str(prov.get("git_sha") or "unknown commit")[:12]
+    return out
 
 
 def shared_stage_specs(specs: Sequence[RunSpec], datasets: dict[str, Any] | None = None
