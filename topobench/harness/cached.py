@@ -1,34 +1,55 @@
 """Content-keyed caching wrappers around plugins (DESIGN §7): FF3D outputs keyed by the model's
-fingerprint, the ordered hashes of the input images and the intrinsics."""
+fingerprint, the ordered hashes of the input images' pixels and the intrinsics."""
 
 from __future__ import annotations
 
-import hashlib
+import time
 from typing import Any
 
 import numpy as np
 
 from topobench.harness.cache import Cache, key_of
+from topobench.harness.imagekeys import ImageKeys
+from topobench.harness.imagekeys import pixel_hash as _hash_array
 from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
 
 __all__ = ["CachedFF3D"]
 
 
-def _hash_array(a: np.ndarray) -> str:
-    return hashlib.sha1(np.ascontiguousarray(a).view(np.uint8)).hexdigest()
-
-
 class CachedFF3D(FF3DModel):
     """Wraps an FF3D model; identical calls (same images in the same order, same intrinsics) are served from
-    the cache, failures included (they are deterministic too)."""
+    the cache, failures included (they are deterministic too).
 
-    def __init__(self, model: FF3DModel, cache: Cache) -> None:
+    Images may be arrays or :class:`~topobench.localization.images.LazyImage`s (``accepts_lazy_images``):
+    a lazy image is keyed through ``keys`` (the image-key manifest: no decode when its source is known) and
+    decoded only when the model is called. ``timer``: the run's stage timer; that decode is counted in
+    ``decode``, not in ``ff3d``."""
+
+    accepts_lazy_images = True
+
+    def __init__(self, model: FF3DModel, cache: Cache, keys: ImageKeys | None = None, timer: Any = None) -> None:
         self.model = model
         self.cache = cache
+        self.keys = keys if keys is not None else ImageKeys(None)
+        self.timer = timer
         self.name = model.name
         self.input_size = model.input_size
         self.calls = 0
         self.hits = 0
+
+    def _image_key(self, im: Any) -> str:
+        return _hash_array(im) if isinstance(im, np.ndarray) else self.keys.pixel_key(im)
+
+    def _arrays(self, images) -> list[np.ndarray]:
+        from topobench.localization.images import as_array
+
+        t0 = time.perf_counter()
+        arrays = [as_array(im) for im in images]
+        if self.timer is not None:   # inside the caller's ``ff3d`` stage: move the decode to ``decode``
+            dt = time.perf_counter() - t0
+            self.timer.add("decode", dt)
+            self.timer.add("ff3d", -dt)
+        return arrays
 
     @property
     def fingerprint(self) -> dict[str, Any]:
@@ -36,7 +57,7 @@ class CachedFF3D(FF3DModel):
 
     def infer(self, images, intrinsics=None) -> FF3DOutput:
         self.calls += 1
-        key = key_of("ff3d", self.model.fingerprint, [_hash_array(im) for im in images],
+        key = key_of("ff3d", self.model.fingerprint, [self._image_key(im) for im in images],
                      None if intrinsics is None else _hash_array(np.asarray(intrinsics, np.float64)))
         hit = self.cache.get_arrays("ff3d", key)
         if hit is not None:
@@ -44,6 +65,7 @@ class CachedFF3D(FF3DModel):
             if "failure" in hit:
                 raise FF3DFailure(str(hit["failure"]))
             return FF3DOutput(hit["poses"], hit.get("confidence"))
+        images = self._arrays(images)
         try:
             out = self.model.infer(images, intrinsics)
         except FF3DFailure as exc:

@@ -23,6 +23,7 @@ from topobench.harness.cache import Cache, key_of
 from topobench.harness.cached import CachedFF3D
 from topobench.harness.config import config_hash, resolve
 from topobench.harness.errors import UserError
+from topobench.harness.imagekeys import ImageKeys, LazyQueryFrame
 from topobench.harness.integrity import file_sha256
 from topobench.harness.metrics import pose_errors, summarize
 from topobench.harness.registry import Registry, get_registry
@@ -100,15 +101,25 @@ def fit_descriptor(descriptor: Descriptor, map_seqs: list[Sequence], cache: Cach
         descriptor.set_state(state)  # type: ignore[attr-defined]
 
 
-def query_stream(seq: Sequence, descriptors: np.ndarray, stride: int = 1) -> Iterator[QueryFrame]:
+def query_stream(seq: Sequence, descriptors: np.ndarray, stride: int = 1, keys: ImageKeys | None = None
+                 ) -> Iterator[QueryFrame]:
     """The query frames a method sees (no ground truth). With ``stride`` k > 1 only every k-th frame is
-    yielded and its odometry is the composition of the k skipped increments (DESIGN §6, RobotCar)."""
+    yielded and its odometry is the composition of the k skipped increments (DESIGN §6, RobotCar).
+
+    Each frame's image is decoded on first access (:class:`~topobench.harness.imagekeys.LazyQueryFrame`); its
+    ``lazy_image`` is named by the file's content key (:func:`frame_keys`), with the shape ``keys`` knows."""
+    from topobench.localization.images import LazyImage
+
     acc = se2.identity()
+    transform = getattr(seq, "image_transform", "")
     for i, f in enumerate(seq.frames):
         acc = se2.compose(acc, f.odometry) if i else se2.identity()
         if i % stride:
             continue
-        yield QueryFrame(f.index, f.timestamp, f.load_image(), acc.copy(), seq.intrinsics, descriptors[i])
+        source = image_hash(f.image_path)
+        source = f"{source}|{transform}" if transform else source
+        lazy = LazyImage(source, f.load_image, keys.shape(source) if keys is not None else None)
+        yield LazyQueryFrame(f.index, f.timestamp, lazy, acc.copy(), seq.intrinsics, descriptors[i])
         acc = se2.identity()
 
 
@@ -245,7 +256,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         q_desc = compute_descriptors(descriptor, query, cache, progress=progress) if not map_only else None
 
     rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
-    ff3d_run = CachedFF3D(ff3d, cache) if ff3d is not None else None
+    image_keys = ImageKeys(cache)
+    ff3d_run = CachedFF3D(ff3d, cache, image_keys, timer) if ff3d is not None else None
     context = MethodContext(descriptor=descriptor, ff3d=ff3d_run, rng=rng, config=res.core, cache=cache, timer=timer,
                             dataset=dataset, map_intrinsics=dataset.intrinsics)
     map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
@@ -279,7 +291,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     gt = {f.index: f.pose for f in query.frames}
     ts = {f.index: f.timestamp for f in query.frames}
     rows: list[dict[str, Any]] = []
-    stream = _timed(query_stream(query, q_desc, dataset.query_stride), timer, "decode")
+    stream = _timed(query_stream(query, q_desc, dataset.query_stride, keys=image_keys), timer, "decode")
     n_eval = (len(query) + dataset.query_stride - 1) // dataset.query_stride
     it = method.localize(deployable, stream, context)
     timer.new_frame()
@@ -292,6 +304,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         rows.append(row)
         if progress:
             progress(f"localize {spec.method} {spec.query}", k + 1, n_eval)
+    image_keys.flush()
     Cache.release(map_dir)  # a --no-cache build is not kept
     frames = pd.DataFrame(rows)
     if frames.empty:

@@ -89,13 +89,21 @@ def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rot
     return Alignment(t.apply_pose(est[0]), t, full, float(np.sqrt((res**2).sum(1).mean())))
 
 
-def observe(ff3d, images: list[NDArray[np.uint8]], intrinsics: NDArray[np.float64] | None,
+def observe(ff3d, images: list, intrinsics: NDArray[np.float64] | None,
             ref_map_poses: NDArray[np.float64], *, rotation: str, inlier_sigmas: float, timer) -> Alignment:
     """The metric observation of one step: the FF3D call on query + references (``eq:metric_model_call``),
     planar projection and robust Sim(2) alignment to the references' map poses. Raises ``FF3DFailure`` or
-    :class:`DegenerateAlignment` when there is none. ``timer`` times the stages ``ff3d`` and ``alignment``."""
-    from topobench.harness.specs import FF3DOutput
+    :class:`DegenerateAlignment` when there is none. ``timer`` times the stages ``ff3d`` and ``alignment``.
 
+    ``images`` are arrays or :class:`~topobench.localization.images.LazyImage`s; the latter are decoded here
+    (stage ``decode``) unless ``ff3d`` takes them itself (``accepts_lazy_images``: the runner's FF3D cache,
+    which decodes them only when the model is called)."""
+    from topobench.harness.specs import FF3DOutput
+    from topobench.localization.images import as_array
+
+    if not getattr(ff3d, "accepts_lazy_images", False):
+        with timer("decode"):
+            images = [as_array(im) for im in images]
     with timer("ff3d"):
         out = ff3d.infer(images, intrinsics)
     poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)

@@ -335,6 +335,17 @@ class TopoMap(DeployableMap):
             self._decoded.move_to_end(r)
         return hit
 
+    def lazy_image(self, r: int):
+        """Representative ``r``'s image decoded on first use (:meth:`image`), named by the sha256 of its JPEG
+        (memoised per map): an FF3D cache hit needs no decode."""
+        from topobench.localization.images import LazyImage, file_source
+
+        memo = self.__dict__.setdefault("_sources", {})
+        if r not in memo:
+            memo[r] = (file_source(self._dir / f"{r:05d}.jpg") if self._dir is not None
+                       else file_source(data=self._jpeg[r]))
+        return LazyImage(memo[r], lambda: self.image(r))
+
     def save(self, directory: Path) -> None:
         directory = Path(directory)
         (directory / "images").mkdir(parents=True, exist_ok=True)

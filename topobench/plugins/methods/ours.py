@@ -21,7 +21,7 @@ from topobench.harness.specs import (
     QueryFrame,
 )
 from topobench.localization import filter as pf
-from topobench.localization.images import encode_jpeg, resize_with_intrinsics
+from topobench.localization.images import encode_jpeg, query_image, resize_lazy, resize_with_intrinsics
 from topobench.localization.metric import observe
 from topobench.localization.topomap import (
     TopoMap,
@@ -111,8 +111,8 @@ class Ours(Method):
             cands = m.reps_of(cand_places)
             sel = pf.select_references(m.unit_desc(cands), q.descriptor, rc["k"], lim["d_min"], lim["d_max"], unit=True)
             refs = cands[sel]
-        with context.timer("decode"):
-            ref_imgs = [m.image(int(r)) for r in refs]
+        with context.timer("decode"):   # lazy: decoded only if the FF3D model is called (not on a cache hit)
+            ref_imgs = [m.lazy_image(int(r)) for r in refs]
         diag["n_candidates"] = len(cands)
         diag["references"] = m.rep_index[refs].tolist()
         diag["n_references"] = len(refs)
@@ -160,7 +160,7 @@ class Ours(Method):
         for t, q in enumerate(query_stream):
             diag: dict[str, Any] = {}
             with context.timer("decode"):
-                q_img, q_K = resize_with_intrinsics(q.image, q.intrinsics, size)
+                q_img, q_K = resize_lazy(query_image(q), q.intrinsics, size)
             with context.timer("filter"):
                 app_place = self._appearance(m, q)
             if t == 0:

@@ -16,7 +16,7 @@ import numpy as np
 
 from topobench.geometry import DegenerateAlignment
 from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, Method, MethodContext, QueryFrame
-from topobench.localization.images import decode_image
+from topobench.localization.images import LazyImage, decode_image, file_source, query_image
 from topobench.localization.metric import observe
 from topobench.localization.retrieval import retrieve, unit_rows
 from topobench.localization.topomap import load_npz, save_npz
@@ -56,6 +56,13 @@ class ImageMap(DeployableMap):
 
     def image(self, i: int) -> np.ndarray:
         return decode_image(self.files[i])
+
+    def lazy_image(self, i: int) -> LazyImage:
+        """Map image ``i`` decoded on first use, named by its file's sha256 (memoised per map)."""
+        memo = self.__dict__.setdefault("_sources", {})
+        if i not in memo:
+            memo[i] = file_source(self.files[i])
+        return LazyImage(memo[i], lambda: self.image(i))
 
 
 class VprFF3D(Method):
@@ -99,7 +106,7 @@ class VprFF3D(Method):
             with context.timer("references"):
                 refs = retrieve(unit_desc, q.descriptor, k, normalized=True)
             with context.timer("decode"):
-                imgs = [q.image] + [m.image(int(r)) for r in refs]
+                imgs = [query_image(q)] + [m.lazy_image(int(r)) for r in refs]   # decoded on an FF3D cache miss
             diag["references"] = refs.tolist()
             diag["n_references"] = len(refs)
             K = None
