@@ -810,14 +810,15 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
     rows = frame_profile(methods, descriptor=args.descriptor, ff3d=args.ff3d, dataset=args.dataset, query=query,
                          seed=args.seed, cache=cache, sets=sets)
     cols = ["ff3d call", "ff3d cache", "decode", "references", "filter", "alignment", "other stages", "rest",
-            "all but ff3d call", "total"]
+            "all but ff3d call", "total", "cpu all but ff3d call", "cpu total"]
     print(tabulate([[r["method"], *(f"{r[c]:.3f}" for c in cols), r["frames"],
                      f"{r['ff3d_cache_hits']}/{r['ff3d_calls']}"] for r in rows],
                    headers=["method", *cols, "frames", "ff3d cache hits"]))
     print(f"\nmedian ms per query frame ({args.dataset}:{query}, seed {args.seed}, first frame excluded): "
           "ff3d call = the model's infer; ff3d cache = hashing the input images and the cache lookup; decode = "
           "query and reference image decode/resize; rest = the frame's wall time minus its stages (harness loop, "
-          f"diagnostics). Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_1_5_15']}, "
+          f"diagnostics); cpu = the same in process CPU time (a loaded machine's wall times include waiting "
+          f"for a core). Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_1_5_15']}, "
           f"compiled kernels {'on' if machine['compiled_kernels'] else 'off'}.")
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine, "query": query, "rows": rows}, indent=2))

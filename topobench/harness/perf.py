@@ -295,17 +295,19 @@ class _TimedFF3D:
         self.name, self.input_size = model.name, model.input_size
         self.frame = -1                              # set by the caller: the query frame being processed
         self.times: list[tuple[int, float]] = []
+        self.cpu_times: list[tuple[int, float]] = []
 
     @property
     def fingerprint(self) -> Any:
         return self.model.fingerprint
 
     def infer(self, images, intrinsics=None):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return self.model.infer(images, intrinsics)
         finally:
             self.times.append((self.frame, time.perf_counter() - t0))
+            self.cpu_times.append((self.frame, time.process_time() - c0))
 
     def __getattr__(self, name: str) -> Any:   # clear_cache, device, ... of the wrapped model
         return getattr(self.model, name)
@@ -321,7 +323,8 @@ def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset
     """Each method's online time per query frame on one run, split into the FF3D model call, the FF3D cache
     (image hashing, lookup), image decode/resize, references, filter, alignment and the rest (the harness loop
     and whatever no stage times: the wall time of a frame's cycle minus its stages). Medians over the evaluated
-    frames [ms]; the FF3D call is 0 on frames the FF3D cache served."""
+    frames [ms]; the FF3D call is 0 on frames the FF3D cache served. ``cpu all but ff3d call`` / ``cpu total``: the
+    same in process CPU time (robust on a loaded machine, where a frame's wall time includes waiting for a core)."""
     import tempfile
 
     import numpy as np
@@ -343,15 +346,18 @@ def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset
             proxy = _TimedFF3D(res.entries["ff3d"].create(**res.overrides["ff3d"]))
             objects[("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))] = proxy
         stamps: list[float] = []
+        cpu_stamps: list[float] = []
         orig = R.query_stream
 
-        def stream(*a, _orig=orig, _proxy=proxy, _stamps=stamps, **k):
+        def stream(*a, _orig=orig, _proxy=proxy, _stamps=stamps, _cpu=cpu_stamps, **k):
             for q in _orig(*a, **k):
                 _stamps.append(time.perf_counter())
+                _cpu.append(time.process_time())
                 if _proxy is not None:
                     _proxy.frame = len(_stamps) - 1
                 yield q
             _stamps.append(time.perf_counter())
+            _cpu.append(time.process_time())
 
         R.query_stream = stream
         try:
@@ -364,10 +370,14 @@ def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset
         lat = {c[len("latency_"):-3]: fr[c].fillna(0.0).to_numpy() for c in fr if c.startswith("latency_")}
         zero = np.zeros(n)
         wall = 1e3 * np.diff(np.asarray(stamps))[:n]
-        model_ms = np.zeros(n)
+        cpu = 1e3 * np.diff(np.asarray(cpu_stamps))[:n]
+        model_ms, model_cpu = np.zeros(n), np.zeros(n)
         for i, dt in (proxy.times if proxy is not None else []):
             if 0 <= i < n:
                 model_ms[i] += 1e3 * dt
+        for i, dt in (proxy.cpu_times if proxy is not None else []):
+            if 0 <= i < n:
+                model_cpu[i] += 1e3 * dt
         ff3d_stage = lat.get("ff3d", zero)
         split = {"ff3d call": model_ms, "ff3d cache": np.maximum(ff3d_stage - model_ms, 0.0)}
         for col, stages in FRAME_SPLIT:
@@ -382,5 +392,9 @@ def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset
         row.update({k: float(np.median(v[ev])) for k, v in split.items()})
         row["all but ff3d call"] = float(np.median((wall - model_ms)[ev]))
         row["total"] = float(np.median(wall[ev]))
+        # CPU time of the process (all threads): what a frame costs when the machine is shared (wall medians then
+        # include the time the process waited for a core)
+        row["cpu all but ff3d call"] = float(np.median((cpu - model_cpu)[ev]))
+        row["cpu total"] = float(np.median(cpu[ev]))
         rows.append(row)
     return rows
