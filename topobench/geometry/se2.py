@@ -116,6 +116,19 @@ def _normalised_weights(n: int, weights: ArrayLike | None) -> NDArray[np.float64
     return w / total
 
 
+def _oplus_exp_scalar(mx: float, my: float, mt: float, c: float, s: float, sx: float, sy: float, sp: float
+                     ) -> tuple[float, float, float]:
+    """``(mx, my, mt) ⊕ exp((sx, sy, sp))`` on Python floats, with ``c, s = cos, sin(mt)`` given: the scalar step
+    of :func:`weighted_mean` (and of its compiled twin). The same IEEE double operations, in the same order, as
+    on numpy scalars (``sp³`` by numpy's power, sines and cosines by numpy), without their per-operation cost."""
+    if abs(sp) < 1e-6:
+        ea, eb = 1.0 - sp * sp / 6.0, float(sp / 2.0 - np.float64(sp) ** 3 / 24.0)
+    else:
+        ea, eb = float(np.sin(sp)) / sp, (1.0 - float(np.cos(sp))) / sp
+    ex, ey = ea * sx - eb * sy, eb * sx + ea * sy
+    return mx + c * ex - s * ey, my + s * ex + c * ey, (mt + sp + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def weighted_mean(
     poses: ArrayLike,
     weights: ArrayLike | None = None,
@@ -148,15 +161,9 @@ def weighted_mean(
         phi = (pt - mt + np.pi) % (2.0 * np.pi) - np.pi
         a, b = _v_coeffs(phi)
         det = a * a + b * b
-        sx, sy, sp = w @ ((a * tx + b * ty) / det), w @ ((a * ty - b * tx) / det), w @ phi
-        # μ ← μ ⊕ exp(step), on scalars
-        if abs(sp) < 1e-6:
-            ea, eb = 1.0 - sp * sp / 6.0, sp / 2.0 - sp**3 / 24.0
-        else:
-            ea, eb = np.sin(sp) / sp, (1.0 - np.cos(sp)) / sp
-        ex, ey = ea * sx - eb * sy, eb * sx + ea * sy
-        mx, my = mx + c * ex - s * ey, my + s * ex + c * ey
-        mt = (mt + sp + np.pi) % (2.0 * np.pi) - np.pi
+        sx, sy, sp = (float(w @ ((a * tx + b * ty) / det)), float(w @ ((a * ty - b * tx) / det)),
+                      float(w @ phi))
+        mx, my, mt = _oplus_exp_scalar(mx, my, mt, float(c), float(s), sx, sy, sp)   # μ ← μ ⊕ exp(step)
         if sx * sx + sy * sy + sp * sp < tol:
             break
     return np.array([mx, my, mt])
