@@ -157,10 +157,10 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     datasets_cache: dict = {}
 
     def queries_of(name: str) -> list[str]:
-        res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], name, "", 0, sets), registry)
-        ds = res.entries["dataset"].create(**res.overrides["dataset"])
-        datasets_cache[name] = ds
-        return [q.name for q in ds.query_sequences()]
+        if name not in datasets_cache:  # once per dataset (each creation verifies the dataset's files)
+            res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], name, "", 0, sets), registry)
+            datasets_cache[name] = res.entries["dataset"].create(**res.overrides["dataset"])
+        return [q.name for q in datasets_cache[name].query_sequences()]
 
     for name in datasets:
         registry.get("dataset", name)

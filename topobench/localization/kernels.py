@@ -27,17 +27,36 @@ in ``__pycache__`` or ``NUMBA_CACHE_DIR``), so only the first process on a machi
 
 from __future__ import annotations
 
+import importlib.util
 import os
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from topobench.localization import kernels_jit as _jit
-from topobench.localization.kernels_jit import HAVE_NUMBA
-
 if TYPE_CHECKING:  # pragma: no cover
     from topobench.localization.topomap import PlaceModels
+
+#: numba is installed (extra "fast"). It is imported, and the kernels of :mod:`kernels_jit` defined, on the first
+#: compiled call, not here: a process that never runs the filter (the parent of a grid, a warm rerun) does not
+#: pay numba's import (~0.5 s).
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+_JIT: Any = None
+
+
+def _jit() -> Any:
+    """:mod:`topobench.localization.kernels_jit`, imported on first use (numba installed but not importable:
+    ``HAVE_NUMBA`` becomes False and the numpy path runs, as without numba)."""
+    global _JIT, HAVE_NUMBA
+    if _JIT is None:
+        from topobench.localization import kernels_jit
+
+        if not kernels_jit.HAVE_NUMBA:
+            HAVE_NUMBA = False
+            raise RuntimeError("numba is not importable (pip install 'topobench[fast]')")
+        _JIT = kernels_jit
+    return _JIT
+
 
 __all__ = ["HAVE_NUMBA", "numba_enabled", "set_enabled", "assign_places_numpy", "assign_places_compiled",
            "assign_places", "place_bound_coeffs", "mode_members", "mode_members_numpy", "mode_members_compiled",
@@ -50,7 +69,14 @@ _ENABLED = os.environ.get("TOPOBENCH_NUMBA", "1") != "0"   # read once (a per-ca
 def numba_enabled() -> bool:
     """Whether the compiled kernels run: numba importable, ``TOPOBENCH_NUMBA`` not ``0`` at import and not
     switched off by :func:`set_enabled`."""
-    return HAVE_NUMBA and _ENABLED
+    if not (HAVE_NUMBA and _ENABLED):
+        return False
+    if _JIT is None:
+        try:
+            _jit()
+        except RuntimeError:
+            return False
+    return True
 
 
 def set_enabled(enabled: bool) -> bool:
@@ -88,14 +114,14 @@ def propagate_compiled(x: NDArray[np.float64], u: NDArray[np.float64], eta: NDAr
     x = np.ascontiguousarray(x, dtype=np.float64)
     eta = np.ascontiguousarray(eta, dtype=np.float64)
     u = np.ascontiguousarray(np.asarray(u, np.float64).reshape(-1, 3))
-    y = _jit._compose_kernel(x, np.cos(x[..., 2]), np.sin(x[..., 2]), u, np.empty_like(x))
+    y = _jit()._compose_kernel(x, np.cos(x[..., 2]), np.sin(x[..., 2]), u, np.empty_like(x))
     phi = eta[..., 2]
     if (np.abs(phi) < 1e-6).any():          # the series branch somewhere: the reference coefficients
         va, vb = _v_coeffs(phi)
     else:                                   # = _v_coeffs where no φ is small (np.where picks these), on
         safe = np.ascontiguousarray(phi)    # the same contiguous copy of φ that np.where makes
         va, vb = np.sin(safe) / safe, (1.0 - np.cos(safe)) / safe
-    return _jit._compose_exp_kernel(y, np.cos(y[..., 2]), np.sin(y[..., 2]), va, vb, eta, np.empty_like(x))
+    return _jit()._compose_exp_kernel(y, np.cos(y[..., 2]), np.sin(y[..., 2]), va, vb, eta, np.empty_like(x))
 
 
 def weighted_mean_compiled(poses: NDArray[np.float64], weights: NDArray[np.float64] | None, *,
@@ -120,11 +146,11 @@ def weighted_mean_compiled(poses: NDArray[np.float64], weights: NDArray[np.float
     # the scalar tail in Python floats, shared with se2.weighted_mean (se2._oplus_exp_scalar)
     for _ in range(max_iter):
         c, s = float(np.cos(mt)), float(np.sin(mt))
-        if _jit._mean_residual_kernel(p, mx, my, mt, c, s, tx, ty, phi):  # some φ takes the series
+        if _jit()._mean_residual_kernel(p, mx, my, mt, c, s, tx, ty, phi):  # some φ takes the series
             va, vb = _v_coeffs(phi)
         else:                                # = _v_coeffs where no φ is small (phi is already contiguous)
             va, vb = np.sin(phi) / phi, (1.0 - np.cos(phi)) / phi
-        _jit._mean_step_kernel(va, vb, tx, ty, gx, gy)
+        _jit()._mean_step_kernel(va, vb, tx, ty, gx, gy)
         sx, sy, sp = float(w @ gx), float(w @ gy), float(w @ phi)
         mx, my, mt = _oplus_exp_scalar(mx, my, mt, c, s, sx, sy, sp)
         if sx * sx + sy * sy + sp * sp < tol:
@@ -175,7 +201,7 @@ def mode_members_compiled(xs: NDArray[np.float64], ws: NDArray[np.float64], cell
     (union-find, roots = smallest cell index), the component masses summed in the same particle order)."""
     if not HAVE_NUMBA:
         raise RuntimeError("numba is not installed (pip install 'topobench[fast]')")
-    return _jit._mode_kernel(np.ascontiguousarray(xs, dtype=np.float64), np.ascontiguousarray(ws, dtype=np.float64),
+    return _jit()._mode_kernel(np.ascontiguousarray(xs, dtype=np.float64), np.ascontiguousarray(ws, dtype=np.float64),
                         float(cell), int(nth), off)
 
 
@@ -190,7 +216,7 @@ def assign_places_compiled(x: NDArray[np.float64], places: PlaceModels) -> NDArr
     lam, kappa = places.bound_coeffs
     out = np.empty(len(x), np.int64)
     mu = np.ascontiguousarray(places.mu_p, dtype=np.float64)
-    return _jit._assign_kernel(x, mu, places._cs, places._q, places.log_norm, lam, kappa, out)
+    return _jit()._assign_kernel(x, mu, places._cs, places._q, places.log_norm, lam, kappa, out)
 
 
 def mode_members(xs: NDArray[np.float64], ws: NDArray[np.float64], cell: float, nth: int,

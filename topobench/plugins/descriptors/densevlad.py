@@ -18,7 +18,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.sparse import csr_matrix
 
 from topobench.harness.specs import Descriptor
 
@@ -160,6 +159,8 @@ class DenseVLAD(Descriptor):
         if len(feats):
             d2 = (feats**2).sum(1)[:, None] - 2 * feats @ c.T + (c**2).sum(1)[None]
             a = np.argmin(d2, axis=1)
+            from scipy.sparse import csr_matrix  # here: opencv-sfm imports this module for rootsift alone
+
             onehot = csr_matrix((np.ones(len(a), np.float32), (a, np.arange(len(a)))), shape=(self.k, len(a)))
             v = np.asarray(onehot @ feats, np.float32) - np.bincount(a, minlength=self.k)[:, None] * c
         v = np.sign(v) * np.sqrt(np.abs(v))                                   # power normalisation
