@@ -131,3 +131,39 @@ def test_lazy_query_frame_is_a_query_frame(tmp_path):
 def test_file_source_is_the_sha256_of_the_bytes(tmp_path):
     pa, _ = _png(tmp_path, "a.png", 6)
     assert file_source(pa) == hashlib.sha256(pa.read_bytes()).hexdigest() == file_source(data=pa.read_bytes())
+
+
+def test_the_fast_npz_reader_matches_numpy_and_defers_what_it_does_not_know(tmp_path):
+    import io
+
+    from topobench.harness.cache import _read_npz
+
+    arrays = {"poses": np.random.default_rng(0).normal(size=(7, 4, 4)), "s": np.array("failure text"),
+              "b": np.array([True, False]), "e": np.zeros((0, 3)), "be": np.arange(4, dtype=">i4"), "x": np.array(2.5)}
+    buf = io.BytesIO()
+    np.savez(buf, __key__=np.array("k"), **arrays)
+    got = _read_npz(buf.getvalue())
+    assert set(got) == {"__key__", *arrays} and str(got["__key__"]) == "k"
+    for k, v in arrays.items():
+        assert got[k].dtype == v.dtype and got[k].shape == v.shape and np.array_equal(got[k], v)
+        assert got[k].flags.writeable
+    for special in ({"f": np.asfortranarray(np.ones((2, 3)))},):
+        b2 = io.BytesIO()
+        np.savez(b2, **special)
+        assert _read_npz(b2.getvalue()) is None            # numpy's reader decides
+    b3 = io.BytesIO()
+    np.savez_compressed(b3, a=np.arange(3))
+    assert _read_npz(b3.getvalue()) is None
+    corrupt = bytearray(buf.getvalue())
+    corrupt[120] ^= 1
+    with pytest.raises(ValueError):
+        _read_npz(bytes(corrupt))
+    # through the cache: a corrupt entry is dropped and reported, as before
+    cache = Cache(tmp_path / "c")
+    cache.put_arrays("ff3d", "k" * 64, {"poses": arrays["poses"]})
+    assert np.array_equal(cache.get_arrays("ff3d", "k" * 64)["poses"], arrays["poses"])
+    path = cache._path("ff3d", "k" * 64)
+    raw = bytearray(path.read_bytes())
+    raw[-200] ^= 1
+    path.write_bytes(bytes(raw))
+    assert cache.get_arrays("ff3d", "k" * 64) is None and not path.exists()

@@ -13,9 +13,12 @@ import hashlib
 import io
 import json
 import os
+import re
 import shutil
+import struct
 import sys
 import tempfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -108,6 +111,47 @@ def key_of(*parts: Any) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+_NPY_HEADER = re.compile(r"^\{'descr': '([<>|=][A-Za-z]\d*)', 'fortran_order': False, 'shape': \(([\d, ]*)\), \}\s*$")
+
+
+def _read_npz(blob: bytes) -> dict[str, np.ndarray] | None:
+    """The arrays of an ``np.savez`` archive (stored, not compressed; CRC-checked), read without ``zipfile`` and
+    ``ast`` (an FF3D cache hit per frame: 0.26 → ~0.03 ms). Anything else in the archive (compression, a data
+    descriptor, a Fortran-order or object array, another header layout) returns None: numpy's reader then
+    decides. A failed CRC raises ``ValueError`` (a corrupt entry)."""
+    out: dict[str, np.ndarray] = {}
+    pos, n = 0, len(blob)
+    while pos + 30 <= n and blob[pos:pos + 4] == b"PK\x03\x04":
+        _, flag, comp, _, _, crc, csize, _, nlen, elen = struct.unpack_from("<HHHHHIIIHH", blob, pos + 4)
+        if comp != 0 or flag & 0x08:
+            return None
+        name = blob[pos + 30:pos + 30 + nlen].decode()
+        extra = blob[pos + 30 + nlen:pos + 30 + nlen + elen]
+        if csize == 0xFFFFFFFF:            # the real sizes are in the zip64 extra field
+            if len(extra) < 20 or struct.unpack_from("<H", extra, 0)[0] != 1:
+                return None
+            _, csize = struct.unpack_from("<QQ", extra, 4)
+        start = pos + 30 + nlen + elen
+        data = blob[start:start + csize]
+        if len(data) != csize or zlib.crc32(data) & 0xFFFFFFFF != crc:
+            raise ValueError(f"{name}: CRC or size mismatch")
+        if not name.endswith(".npy") or data[:6] != b"\x93NUMPY" or data[6] not in (1, 2, 3):
+            return None
+        off = 10 if data[6] == 1 else 12
+        hl = struct.unpack_from("<H" if data[6] == 1 else "<I", data, 8)[0]
+        m = _NPY_HEADER.match(data[off:off + hl].decode("latin1"))
+        if m is None:
+            return None
+        dtype = np.dtype(m.group(1))
+        if dtype.hasobject:
+            return None
+        shape = tuple(int(v) for v in m.group(2).replace(" ", "").split(",") if v)
+        arr = np.frombuffer(data, dtype, offset=off + hl, count=int(np.prod(shape)) if shape else 1).reshape(shape)
+        out[name[:-4]] = arr.copy()       # writable, as np.load's
+        pos = start + csize
+    return out if out and blob[pos:pos + 4] == b"PK\x01\x02" else None
+
+
 class Cache:
     """A content-keyed store. ``enabled=False`` (``--no-cache``) computes everything and stores nothing;
     ``overwrite=True`` (``--overwrite``) recomputes and replaces existing entries."""
@@ -127,13 +171,17 @@ class Cache:
         if not self.enabled or self.overwrite:
             return None
         path = self._path(kind, key)
-        if not path.exists():
+        try:
+            blob = path.read_bytes()
+        except OSError:
             return None
         try:
-            with np.load(path, allow_pickle=False) as data:
-                if str(data["__key__"]) != key:
-                    raise ValueError("key mismatch")
-                out = {k: data[k] for k in data.files if k != "__key__"}
+            out = _read_npz(blob)
+            if out is None:    # not the plain layout np.savez writes: numpy's reader
+                with np.load(io.BytesIO(blob), allow_pickle=False) as data:
+                    out = {k: data[k] for k in data.files}
+            if str(out.pop("__key__", "")) != key:
+                raise ValueError("key mismatch")
         except Exception as exc:  # noqa: BLE001 - corrupt entry: drop it and recompute
             path.unlink(missing_ok=True)
             self.report(kind, key, f"{type(exc).__name__}: {exc}")

@@ -73,8 +73,12 @@ def as_array(image: NDArray[np.uint8] | LazyImage) -> NDArray[np.uint8]:
 
 def file_source(path: str | Path | None = None, data: bytes | None = None) -> str:
     """The :class:`LazyImage` source of an image file decoded by :func:`decode_image`: the sha256 of its bytes."""
-    blob = data if data is not None else Path(path).read_bytes()   # type: ignore[arg-type]
-    return hashlib.sha256(blob).hexdigest()
+    if data is not None:
+        return hashlib.sha256(data).hexdigest()
+    # memoised by the file's stat signature; the runner's cache check of a map directory has filled the memo
+    from topobench.harness.integrity import file_sha256
+
+    return file_sha256(Path(path))  # type: ignore[arg-type]
 
 
 def query_image(q) -> NDArray[np.uint8] | LazyImage:
