@@ -196,3 +196,20 @@ def test_costliest_runs_start_first_and_ties_keep_the_grid_order():
     # vpr-ff3d (hint 2) first; ours (1) and the unloadable method (1 by default) in grid order; allom (0.1) last
     assert costliest_first(specs, range(len(specs))) == [2, 1, 3, 4, 0]
     assert costliest_first(specs, [3, 0]) == [3, 0]
+
+
+def test_shared_stages_compute_only_the_queried_sequences():
+    """``--query night`` computes the map's and night's descriptors, not every query sequence's (issue 22)."""
+    from types import SimpleNamespace
+
+    from topobench.harness.runner import RunSpec
+    from topobench.harness.scheduler import shared_stage_specs
+
+    seq = SimpleNamespace
+    ds = SimpleNamespace(map_sequences=lambda: [seq(name="map1"), seq(name="map2")],
+                         query_sequences=lambda: [seq(name="night"), seq(name="sunny"), seq(name="blinds")])
+    specs = [RunSpec(m, "effnet-gem", "opencv-sfm", "w", "night", 0) for m in ("ours", "vpr-ff3d")]
+    fits, seqs, maps = shared_stage_specs(specs, {"w": ds})
+    assert [name for _, name in seqs] == ["map1", "map2", "night"] and len(fits) == 1 and len(maps) == 2
+    specs.append(RunSpec("ours", "effnet-gem", "opencv-sfm", "w", "blinds", 1))
+    assert [name for _, name in shared_stage_specs(specs, {"w": ds})[1]] == ["map1", "map2", "night", "blinds"]

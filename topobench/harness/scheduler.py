@@ -169,14 +169,18 @@ def shared_stage_specs(specs: Sequence[RunSpec], datasets: dict[str, Any] | None
     dataset, config). ``datasets`` maps dataset names to created datasets (for their sequence names)."""
     groups: dict[tuple, RunSpec] = {}
     maps: dict[tuple, RunSpec] = {}
+    queried: dict[tuple, set[str]] = {}
     for s in specs:
         conf = tuple(sorted(s.sets.items()))
         groups.setdefault((s.descriptor, s.dataset, conf), s)
+        queried.setdefault((s.descriptor, s.dataset, conf), set()).add(s.query)
         maps.setdefault((s.method, s.descriptor, s.ff3d, s.dataset, conf), s)
     seqs = []
-    for s in groups.values():
+    for g, s in groups.items():
         ds = (datasets or {}).get(s.dataset)
-        names = [q.name for q in ds.map_sequences() + ds.query_sequences()] if ds is not None else []
+        # the map sequences and the queries the grid runs (``--query night`` computes no sunny descriptors)
+        names = ([q.name for q in ds.map_sequences()] + [q.name for q in ds.query_sequences() if q.name in queried[g]]
+                 if ds is not None else [])
         seqs += [(s, name) for name in names]
     return list(groups.values()), seqs, list(maps.values())
 
