@@ -221,3 +221,20 @@ def test_resumed_runs_from_other_code_are_pointed_out(killed_grid):
     proc = run_bench(*args, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "warning: 1 of them were produced by other topobench code" in proc.stderr
+
+
+def test_shared_stages_compute_only_the_queried_sequences():
+    """``--query night`` computes the map's and night's descriptors, not every query sequence's (issue 22)."""
+    from types import SimpleNamespace
+
+    from topobench.harness.runner import RunSpec
+    from topobench.harness.scheduler import shared_stage_specs
+
+    seq = SimpleNamespace
+    ds = SimpleNamespace(map_sequences=lambda: [seq(name="map1"), seq(name="map2")],
+                         query_sequences=lambda: [seq(name="night"), seq(name="sunny"), seq(name="blinds")])
+    specs = [RunSpec(m, "effnet-gem", "opencv-sfm", "w", "night", 0) for m in ("ours", "vpr-ff3d")]
+    fits, seqs, maps = shared_stage_specs(specs, {"w": ds})
+    assert [name for _, name in seqs] == ["map1", "map2", "night"] and len(fits) == 1 and len(maps) == 2
+    specs.append(RunSpec("ours", "effnet-gem", "opencv-sfm", "w", "blinds", 1))
+    assert [name for _, name in shared_stage_specs(specs, {"w": ds})[1]] == ["map1", "map2", "night", "blinds"]
