@@ -293,11 +293,14 @@ def fixture_stream() -> FilterFixture:
 
 
 def test_replay_reproduces_the_recorded_run(fixture_stream):
-    """The recorded ours run (frames.csv x, y, yaw), bit for bit, on the numpy path and the compiled path."""
+    """The recorded ours run (frames.csv x, y, yaw) on the numpy path and the compiled path: the two paths
+    agree bit for bit on this machine, and both reproduce the recording to 1e-12. Not bit for bit: the fixture
+    was recorded on another CPU, and this one's libm/BLAS differ from it by an ulp (measured on 2026-12-18:
+    7 of 253 frames differ, by at most 4.4e-16 m); a real divergence of the filter would be of metres."""
     fx = fixture_stream
     a, b = _paths(lambda: replay(fx, appearance=True).estimates)
-    assert same(a, fx.estimates)
-    assert same(b, fx.estimates)
+    assert same(a, b)
+    assert np.abs(a - fx.estimates).max() <= 1e-12
 
 
 @needs_numba
