@@ -36,15 +36,15 @@ fi
 python - <<'PY' > "$OUT/hub-plan.txt"
 import importlib.util
 from topobench.harness.registry import get_registry
-from topobench.plugins.ff3d.hub import HUB_PRESETS, PACKAGE_OF, RANDOM_CONFIG
+from topobench.plugins.ff3d.catalog import HUB_PRESETS
 reg = get_registry()
-for p in HUB_PRESETS:
-    if importlib.util.find_spec(PACKAGE_OF[p]) is None:
+for p, preset in HUB_PRESETS.items():
+    if importlib.util.find_spec(preset.package) is None:
         print(p, "no-package")
     elif reg.get("ff3d", p).status_text() == "ready":
         print(p, "weights")
     else:
-        print(p, "random" if p in RANDOM_CONFIG else "no-config")
+        print(p, "random" if preset.random_config is not None else "no-config")
 PY
 while read -r preset plan; do
   case "$plan" in

@@ -1,5 +1,5 @@
-"""Run each GitHub-only FF3D family through OUR adapter (topobench/plugins/ff3d/hub.py) against its REAL package,
-and compare the adapter's reading of the outputs with what the package's own demo / inference code does.
+"""Run each GitHub-only FF3D family through OUR adapter (topobench/plugins/ff3d/<family>.py) against its REAL
+package, and compare the adapter's reading of the outputs with what the package's own demo / inference code does.
 
 Run it in a scratch environment that has the upstream packages (see README "Verified against upstream"):
 
@@ -116,7 +116,7 @@ class Recorder:
 
 
 def make(preset: str, **conf):
-    from topobench.plugins.ff3d.hub import create
+    from topobench.plugins.ff3d.catalog import create
 
     return create(preset, device="cpu", random_init=True, min_views=2, **conf)
 
@@ -196,7 +196,7 @@ def check_pi3(preset: str, imgs) -> dict[str, Any]:
         x_up = load_images_as_tensor(tmp, verbose=False)
     P = pred["camera_poses"][0].float().numpy()
     # the adapter's input_size is a fixed point of π³'s rule: an image stored at it is not resized again
-    from topobench.plugins.ff3d.hub import pi3_size
+    from topobench.plugins.ff3d.base import pi3_size
 
     fixed = pi3_size(*ad.input_size) == tuple(ad.input_size)
     return {"input_shape_ours": list(x_ours.shape), "input_shape_upstream": list(x_up[None].shape),

@@ -12,14 +12,17 @@ import importlib
 import importlib.metadata as md
 import os
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pluggy
 
 from topobench.harness import hookspecs
 from topobench.harness.errors import PluginNotFound, UserError
+
+if TYPE_CHECKING:   # annotations only: the registry stores the specs a plugin hands it
+    from topobench.plugins.weights import WeightSpec
 
 __all__ = ["KINDS", "Entry", "Registry", "get_registry", "PluginLoadWarning", "ENTRY_POINT_GROUP"]
 
@@ -33,7 +36,10 @@ class PluginLoadWarning(UserWarning):
 
 @dataclass
 class Entry:
-    """One registered name: a (lazy) factory plus its preset configuration ("presets are data")."""
+    """One registered name: a (lazy) factory plus its preset configuration ("presets are data") and the weight
+    files it needs (:class:`~topobench.plugins.weights.WeightSpec`, which ``bench weights`` lists, verifies and
+    fetches). How ``bench weights verify`` checks that a file loads is the factory's optional
+    ``verify_weights(path, spec, conf) -> str | None`` (see ``topobench.harness.weights_admin``)."""
 
     kind: str
     name: str
@@ -43,6 +49,7 @@ class Entry:
     version: str = "?"
     status: Callable[[dict[str, Any]], str] | None = None
     description: str = ""
+    weights: tuple[WeightSpec, ...] = ()
 
     def load(self) -> Callable[..., Any]:
         """Resolve a ``"module:attr"`` placeholder to the factory (imports happen here, not at registration)."""
@@ -87,39 +94,52 @@ class Registry:
 
     # --------------------------------------------------------------------- registration (the hook's API)
     def _add(self, kind: str, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None,
-             status: Callable[[dict[str, Any]], str] | None, description: str) -> None:
+             status: Callable[[dict[str, Any]], str] | None, description: str,
+             weights: Iterable[WeightSpec] = ()) -> None:
         if not name or not isinstance(name, str):
             raise ValueError(f"a {kind} needs a non-empty string name")
+        specs = tuple(weights or ())
+        for spec in specs:   # duck-typed: the registry does not import the plugins' weights module
+            if not isinstance(getattr(spec, "filename", None), str) or not callable(getattr(spec, "locations", None)):
+                raise ValueError(f"{kind} {name}: weights must be WeightSpec objects "
+                                 f"(topobench.plugins.weights), not {type(spec).__name__}")
         self._entries[kind][name] = Entry(kind, name, factory, dict(conf or {}), self._package[0],
-                                          self._package[1], status, description)
+                                          self._package[1], status, description, specs)
 
     def add_descriptor(self, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None = None,
-                       *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "") -> None:
-        """Register a descriptor factory (called with the preset's and the CLI's keyword config)."""
-        self._add("descriptor", name, factory, conf, status, description)
+                       *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "",
+                       weights: Iterable[WeightSpec] = ()) -> None:
+        """Register a descriptor factory (called with the preset's and the CLI's keyword config); ``weights``:
+        the files it needs (listed, verified and fetched by ``bench weights``)."""
+        self._add("descriptor", name, factory, conf, status, description, weights)
 
     def add_ff3d(self, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None = None,
-                 *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "") -> None:
-        """Register an FF3D model factory."""
-        self._add("ff3d", name, factory, conf, status, description)
+                 *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "",
+                 weights: Iterable[WeightSpec] = ()) -> None:
+        """Register an FF3D model factory (``weights`` as for :meth:`add_descriptor`)."""
+        self._add("ff3d", name, factory, conf, status, description, weights)
 
     def add_method(self, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None = None,
-                   *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "") -> None:
-        """Register a localization method factory."""
-        self._add("method", name, factory, conf, status, description)
+                   *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "",
+                   weights: Iterable[WeightSpec] = ()) -> None:
+        """Register a localization method factory (``weights`` as for :meth:`add_descriptor`)."""
+        self._add("method", name, factory, conf, status, description, weights)
 
     def add_dataset(self, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None = None,
-                    *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "") -> None:
-        """Register a dataset factory."""
-        self._add("dataset", name, factory, conf, status, description)
+                    *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "",
+                    weights: Iterable[WeightSpec] = ()) -> None:
+        """Register a dataset factory (``weights`` as for :meth:`add_descriptor`)."""
+        self._add("dataset", name, factory, conf, status, description, weights)
 
     # ------------------------------------------------------------------------------------------ lookup
     def names(self, kind: str) -> list[str]:
         return sorted(self._entries[kind])
 
-    def entries(self, kind: str | None = None) -> Iterator[Entry]:
+    def entries(self, kind: str | None = None, *, by_name: bool = True) -> Iterator[Entry]:
+        """The entries of ``kind`` (all kinds, in :data:`KINDS` order), by name or (``by_name=False``) in the
+        order they were registered."""
         for k in KINDS if kind is None else (kind,):
-            for name in sorted(self._entries[k]):
+            for name in sorted(self._entries[k]) if by_name else list(self._entries[k]):
                 yield self._entries[k][name]
 
     def get(self, kind: str, name: str) -> Entry:

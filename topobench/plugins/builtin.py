@@ -56,7 +56,7 @@ def _official_descriptors(registry: Registry) -> None:
         for name, preset in family.presets.items():
             registry.add_descriptor(name, family, conf={"preset": name},
                                     status=weights_status(preset.weights, family.extra_files),
-                                    description=preset.description)
+                                    description=preset.description, weights=[preset.weights])
 
 
 def _ff3d(registry: Registry) -> None:
@@ -66,56 +66,19 @@ def _ff3d(registry: Registry) -> None:
 
     registry.add_ff3d("colmap", "topobench.plugins.ff3d.colmap:Colmap", status=colmap_status,
                       description="pycolmap incremental mapping on the view set (optional extra 'colmap')")
-    _da3(registry)
-    _hub_ff3d(registry)
+    _learned_ff3d(registry)
 
 
-def _hub_ff3d(registry: Registry) -> None:
-    """VGGT, π³/π³-X, MapAnything, Fast3R, DUSt3R, ZipMap (topobench.plugins.ff3d.hub; packages install from GitHub)."""
-    import importlib.util
+def _learned_ff3d(registry: Registry) -> None:
+    """One entry per preset of DA3 and of the GitHub-installed families (topobench.plugins.ff3d.catalog: one
+    module per family; torch and the packages load only when one is created), each with its weights."""
+    from topobench.plugins.ff3d.catalog import FAMILIES
+    from topobench.plugins.ff3d.common import preset_status
 
-    from topobench.plugins.ff3d import hub
-    from topobench.plugins.ff3d.hub import HUB_PRESETS, PACKAGE_OF, hub_weight_spec
-    from topobench.plugins.weights import weights_status
-
-    def status_of(preset: str):
-        def status(conf: dict) -> str:
-            if importlib.util.find_spec(PACKAGE_OF[preset]) is None:
-                return f"needs package: {HUB_PRESETS[preset][3]}"
-            if conf.get("random_init"):
-                return "ready"
-            return weights_status(hub_weight_spec(preset))(conf)
-
-        return status
-
-    for preset, (cls, repo, licence, _) in HUB_PRESETS.items():
-        # the adapter class's own keys (ZipMap adds ema / compile / unexpected) are the preset's valid --set keys
-        conf = {**getattr(hub, cls).default_conf, "preset": preset}
-        registry.add_ff3d(preset, "topobench.plugins.ff3d.hub:create", conf=conf,
-                          status=status_of(preset), description=f"{preset} ({repo}; weights {licence})")
-
-
-def _da3(registry: Registry) -> None:
-    """DA3 presets (topobench.plugins.ff3d.da3: torch and depth-anything-3 load only when one is created)."""
-    import importlib.util
-
-    from topobench.plugins.ff3d.da3 import DA3_PRESETS, INSTALL, weight_spec
-    from topobench.plugins.weights import weights_status
-
-    def status_of(preset: str):
-        def status(conf: dict) -> str:
-            if importlib.util.find_spec("depth_anything_3") is None:
-                return f"needs package: {INSTALL}"
-            if conf.get("random_init"):
-                return "ready"
-            return weights_status(weight_spec(preset))(conf)
-
-        return status
-
-    for preset, (_, repo, licence, rays) in DA3_PRESETS.items():
-        how = " (poses from the ray head)" if rays else ""
-        registry.add_ff3d(preset, "topobench.plugins.ff3d.da3:DA3", conf={"preset": preset},
-                          status=status_of(preset), description=f"Depth Anything 3, {repo}{how}; {licence}")
+    for family in FAMILIES:
+        for name, preset in family.presets.items():
+            registry.add_ff3d(name, family, conf={"preset": name}, status=preset_status(preset),
+                              description=preset.description, weights=[preset.weights])
 
 
 def _datasets(registry: Registry) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -130,6 +131,13 @@ class OfficialDescriptor(Descriptor):
     def extra_files(cls, conf: Mapping[str, Any]) -> list[tuple[WeightSpec, str]]:
         """Files beyond the preset's weights that configuration ``conf`` needs: (spec, config key naming it)."""
         return []
+
+    @classmethod
+    def verify_weights(cls, path: Path, spec: WeightSpec, conf: Mapping[str, Any]) -> str | None:
+        """``bench weights verify`` (``topobench.harness.weights_admin``): the file loaded strictly into the
+        random-init architecture of ``conf``'s preset (raises :class:`UserError` when it does not fit)."""
+        load_strict(cls.architecture(cls.presets[conf["preset"]]), path, spec)
+        return None
 
     def build(self):
         return self.architecture(self.info)

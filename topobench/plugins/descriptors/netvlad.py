@@ -4,11 +4,15 @@ file's mean image, full resolution."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
-from topobench.plugins.weights import sha256_of
+from topobench.plugins.weights import WeightSpec, sha256_of
 
 __all__ = ["build_netvlad", "load_netvlad_mat", "NetVLAD", "PRESETS"]
 
@@ -121,6 +125,14 @@ class NetVLAD(OfficialDescriptor):
     @classmethod
     def architecture(cls, preset: Preset):
         return build_netvlad(whiten_dim=preset.dim)
+
+    @classmethod
+    def verify_weights(cls, path: Path, spec: WeightSpec, conf: Mapping[str, Any]) -> str | None:
+        """The MatConvNet ``.mat`` read into the architecture as at use (a state dict loads strictly)."""
+        if Path(path).suffix != ".mat":
+            return super().verify_weights(path, spec, conf)
+        load_netvlad_mat(cls.architecture(cls.presets[conf["preset"]]), path)
+        return None
 
     def load_weights(self, model, path) -> str:
         if path.suffix != ".mat":

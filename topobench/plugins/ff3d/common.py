@@ -1,10 +1,66 @@
-"""What the torch-based FF3D adapters share: device choice and autocast (``reference/ff3d.md`` §1)."""
+"""What the torch-based FF3D adapters share (``reference/ff3d.md`` §1): the typed :class:`FF3DPreset` every
+learned family lists its presets with (DA3 and the GitHub-installed families alike), and device choice and
+autocast (:class:`TorchDevice`)."""
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
-__all__ = ["TorchDevice"]
+from topobench.plugins.weights import WeightSpec, weights_status
+
+__all__ = ["FF3DPreset", "preset_table", "preset_status", "TorchDevice"]
+
+
+@dataclass(frozen=True)
+class FF3DPreset:
+    """One published model of an FF3D family: its registry name, Hugging Face repository, weights licence, its
+    weights (:class:`~topobench.plugins.weights.WeightSpec`: the file, where it is published, where it is
+    looked for), the install command of its package and the package's top-level module (probed, without
+    importing it, by ``bench plugins``).
+
+    ``random_config``: the constructor arguments of a ``random_init`` build where the released architecture is
+    known without its ``config.json`` (None: ``--set ff3d.config=FILE.json`` is needed). ``network``: the
+    import path of the network class where a family's presets build different classes (π³ / π³-X)."""
+
+    name: str
+    repo: str
+    licence: str
+    weights: WeightSpec
+    install: str
+    package: str
+    random_config: Mapping[str, Any] | None = field(default=None, hash=False)
+    network: str | None = None
+
+    @property
+    def description(self) -> str:
+        """The one-line ``bench plugins`` description."""
+        return f"{self.name} ({self.repo}; weights {self.licence})"
+
+
+P = TypeVar("P", bound=FF3DPreset)
+
+
+def preset_table(*presets: P) -> dict[str, P]:
+    """Presets by name, in the given order (a family module's ``PRESETS``)."""
+    return {p.name: p for p in presets}
+
+
+def preset_status(preset: FF3DPreset) -> Callable[[dict[str, Any]], str]:
+    """The registry status probe of a preset: "needs package: <install>" while its package is missing (found
+    without importing it), "ready" for a ``random_init`` build, else whether its weights are found."""
+
+    def status(conf: dict[str, Any]) -> str:
+        if importlib.util.find_spec(preset.package) is None:
+            return f"needs package: {preset.install}"
+        if conf.get("random_init"):
+            return "ready"
+        return weights_status(preset.weights)(conf)
+
+    return status
 
 
 class TorchDevice:

@@ -22,32 +22,60 @@ re-anchored on the query, validated.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
-from topobench.plugins.ff3d.common import TorchDevice
+from topobench.plugins.ff3d.common import FF3DPreset, TorchDevice, preset_table
 from topobench.plugins.ff3d.convert import to_query_frame
 from topobench.plugins.weights import WeightSpec, load_strict, require_weights
 
-__all__ = ["DA3", "DA3_PRESETS", "da3_input_size"]
+__all__ = ["DA3", "DA3Preset", "PRESETS", "da3_input_size", "build_da3_network", "strip_hub_prefix"]
 
 MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 _NC = "CC BY-NC 4.0 (non-commercial)"
-#: preset → (packaged config, Hugging Face repository, licence, use_ray_pose)
-DA3_PRESETS: dict[str, tuple[str, str, str, bool]] = {
-    "da3-small": ("da3-small", "depth-anything/DA3-SMALL", "Apache-2.0", False),
-    "da3-base": ("da3-base", "depth-anything/DA3-BASE", "Apache-2.0", False),
-    "da3-large": ("da3-large", "depth-anything/DA3-LARGE-1.1", _NC, False),
-    "da3-large-rays": ("da3-large", "depth-anything/DA3-LARGE-1.1", _NC, True),
-    "da3-giant": ("da3-giant", "depth-anything/DA3-GIANT-1.1", _NC, False),
-    "da3-giant-rays": ("da3-giant", "depth-anything/DA3-GIANT-1.1", _NC, True),
-    "da3nested-giant-large": ("da3nested-giant-large", "depth-anything/DA3NESTED-GIANT-LARGE-1.1", _NC, False),
-}
 INSTALL = "pip install --no-deps depth-anything-3==0.1.1 && pip install 'topobench[da3]'"
+
+
+@dataclass(frozen=True)
+class DA3Preset(FF3DPreset):
+    """A DA3 preset: its packaged network configuration (``config``) and whether its poses come from the ray
+    head (``use_ray_pose``) instead of the camera decoder."""
+
+    config: str = ""
+    use_ray_pose: bool = False
+
+    @property
+    def description(self) -> str:
+        how = " (poses from the ray head)" if self.use_ray_pose else ""
+        return f"Depth Anything 3, {self.repo}{how}; {self.licence}"
+
+
+def _preset(name: str, config: str, repo: str, licence: str, *, rays: bool = False,
+            shared_with: tuple[str, ...] = ()) -> DA3Preset:
+    # the network is built from the packaged config: only the tensors file is needed (a direct URL: fetchable);
+    # presets of one repository (da3-large / da3-large-rays) find each other's copy (``shared_with``)
+    spec = WeightSpec(name, "model.safetensors", f"https://huggingface.co/{repo}/resolve/main/model.safetensors",
+                      licence, hf_repo=repo, shared_with=shared_with)
+    return DA3Preset(name, repo, licence, spec, INSTALL, "depth_anything_3", config=config, use_ray_pose=rays)
+
+
+PRESETS: dict[str, DA3Preset] = preset_table(
+    _preset("da3-small", "da3-small", "depth-anything/DA3-SMALL", "Apache-2.0"),
+    _preset("da3-base", "da3-base", "depth-anything/DA3-BASE", "Apache-2.0"),
+    _preset("da3-large", "da3-large", "depth-anything/DA3-LARGE-1.1", _NC, shared_with=("da3-large-rays",)),
+    _preset("da3-large-rays", "da3-large", "depth-anything/DA3-LARGE-1.1", _NC, rays=True,
+            shared_with=("da3-large",)),
+    _preset("da3-giant", "da3-giant", "depth-anything/DA3-GIANT-1.1", _NC, shared_with=("da3-giant-rays",)),
+    _preset("da3-giant-rays", "da3-giant", "depth-anything/DA3-GIANT-1.1", _NC, rays=True,
+            shared_with=("da3-giant",)),
+    _preset("da3nested-giant-large", "da3nested-giant-large", "depth-anything/DA3NESTED-GIANT-LARGE-1.1", _NC),
+)
 
 
 def _longest_side(width: int, height: int, process_res: int) -> tuple[int, int]:
@@ -67,16 +95,8 @@ def da3_input_size(width: int, height: int, process_res: int = 504) -> tuple[int
     return _nearest_multiple(w), _nearest_multiple(h)
 
 
-def weight_spec(preset: str) -> WeightSpec:
-    cfg, repo, licence, _ = DA3_PRESETS[preset]
-    # the network is built from the packaged config: only the tensors file is needed (a direct URL: fetchable);
-    # presets of one repository (da3-large / da3-large-rays) find each other's copy
-    shared = tuple(p for p, v in DA3_PRESETS.items() if v[1] == repo and p != preset)
-    return WeightSpec(preset, "model.safetensors", f"https://huggingface.co/{repo}/resolve/main/model.safetensors",
-                      licence, hf_repo=repo, shared_with=shared)
-
-
-def _strip_hub_prefix(state: dict[str, Any]) -> dict[str, Any]:
+def strip_hub_prefix(state: dict[str, Any]) -> dict[str, Any]:
+    """The hub wrapper's state dict (keys under ``model.``) as the network's."""
     if state and all(k.startswith("model.") for k in state):
         return {k[len("model."):]: v for k, v in state.items()}
     return state
@@ -127,9 +147,10 @@ def build_da3_network(config: str):
 
 
 class DA3(TorchDevice, FF3DModel):
-    """One DA3 preset (:data:`DA3_PRESETS`). ``random_init=True`` runs without weights (latency checks only:
+    """One DA3 preset (:data:`PRESETS`). ``random_init=True`` runs without weights (latency checks only:
     the poses are meaningless, and the fingerprint says so)."""
 
+    presets: ClassVar[dict[str, DA3Preset]] = PRESETS
     default_conf: dict[str, Any] = {"preset": "da3-large", "weights": None, "device": "auto", "half": True,
                                     "process_res": 504, "input_size": [504, 378], "random_init": False,
                                     "min_views": 3}
@@ -137,11 +158,13 @@ class DA3(TorchDevice, FF3DModel):
     def __init__(self, preset: str = "da3-large", weights: str | None = None, device: str = "auto",
                  half: bool = True, process_res: int = 504, input_size: Sequence[int] = (504, 378),
                  random_init: bool = False, min_views: int = 3) -> None:
-        if preset not in DA3_PRESETS:
-            raise UserError(f"unknown DA3 preset {preset!r}; presets: {', '.join(DA3_PRESETS)}")
+        if preset not in self.presets:
+            raise UserError(f"unknown DA3 preset {preset!r}; presets: {', '.join(self.presets)}")
         self.name = preset
-        self.config, self.repo, self.licence, self.use_ray_pose = DA3_PRESETS[preset]
-        self.spec = weight_spec(preset)
+        self.info = info = self.presets[preset]
+        self.config, self.repo, self.licence = info.config, info.repo, info.licence
+        self.use_ray_pose = info.use_ray_pose
+        self.spec = info.weights
         self.weights, self.random_init = weights, bool(random_init)
         self.process_res = int(process_res)
         self.input_size = tuple(input_size or self.default_conf["input_size"])
@@ -152,12 +175,18 @@ class DA3(TorchDevice, FF3DModel):
         if not self.random_init:
             require_weights(self.spec, weights, section="ff3d")
 
+    @classmethod
+    def verify_weights(cls, path: Path, spec: WeightSpec, conf: Mapping[str, Any]) -> str | None:
+        """``bench weights verify``: the file loaded strictly into the preset's packaged network."""
+        load_strict(build_da3_network(cls.presets[conf["preset"]].config), path, spec, remap=strip_hub_prefix)
+        return None
+
     def _load(self):
         if self._net is None:
             net = build_da3_network(self.config)
             if not self.random_init:
                 self._sha = load_strict(net, require_weights(self.spec, self.weights, section="ff3d"), self.spec,
-                                        remap=_strip_hub_prefix)
+                                        remap=strip_hub_prefix)
             self._net = net.eval().to(self.device)
         return self._net
 
