@@ -102,3 +102,19 @@ def test_bench_run_refuses_an_unavailable_ff3d_before_any_work(tmp_path):
     assert not out.exists() and not (tmp_path / "c").exists()
     shown = run_bench("run", "--method", "allom", "--ff3d", "zipmap", "--show-config")
     assert shown.returncode == 0
+
+
+def test_install_hints_pin_the_verified_upstream_commits():
+    """``bench plugins NAME`` and the missing-package error tell the install command at the commit each family
+    was verified against (README "Verified against upstream"), croco's and DINOv2's hub code included."""
+    from topobench.harness.registry import build_registry
+    from topobench.plugins.ff3d.catalog import HUB_PRESETS
+
+    pins = {"vggt": ["44b3afbd"], "pi3": ["9fa3ddb"], "pi3x": ["9fa3ddb"], "mapanything": ["f7ebafb", "b8931f7"],
+            "fast3r": ["33104d4"], "dust3r": ["4c24a6e", "d7de070"], "zipmap": ["774349a"], "zipmap-ref": ["774349a"]}
+    assert set(pins) == set(HUB_PRESETS)
+    reg = build_registry(entry_points=False)
+    for name, commits in pins.items():
+        assert all(c in HUB_PRESETS[name].install for c in commits), name
+        if importlib.util.find_spec(HUB_PRESETS[name].package) is None:
+            assert all(c in reg.get("ff3d", name).status_text() for c in commits), name

@@ -1,8 +1,8 @@
 """The old import path of the official descriptors, from before one module per family (issue 19): a thin
-re-export kept because ``bench weights`` (``topobench/harness/cli.py``) still reads ``PRESETS[name]["weights"]``,
-:func:`build_preset` and :func:`load_netvlad_mat` from here. New code imports
+re-export for scripts that still import ``PRESETS[name]["weights"]``, :func:`build_preset` or
+:func:`load_netvlad_mat` from here (``bench weights`` iterates the registry and no longer does). New code imports
 ``topobench.plugins.descriptors.catalog`` (presets as typed :class:`~topobench.plugins.descriptors.base.Preset`)
-and the family modules; remove this module once ``bench weights`` iterates the registry."""
+and the family modules."""
 
 from __future__ import annotations
 

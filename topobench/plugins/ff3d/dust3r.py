@@ -13,10 +13,11 @@ from topobench.plugins.ff3d.common import FF3DPreset, preset_table
 
 __all__ = ["DUSt3RAdapter", "PRESETS"]
 
-#: random init needs ``--set ff3d.config=FILE.json`` (no random_config); croco is dust3r's submodule (d7de070)
+#: random init needs ``--set ff3d.config=FILE.json`` (no random_config); croco is dust3r's submodule
 PRESETS = preset_table(hub_preset(
     "dust3r", "naver/DUSt3R_ViTLarge_BaseDecoder_512_dpt", "CC BY-NC-SA 4.0",
-    clone("dust3r", "git -C {dir} submodule update --init (croco) and put {dir} on PYTHONPATH"), "dust3r"))
+    clone("dust3r", "git -C {dir} submodule update --init (croco at d7de070) and put {dir} on PYTHONPATH"),
+    "dust3r"))
 
 
 class DUSt3RAdapter(HubFF3D):

@@ -17,8 +17,8 @@ __all__ = ["MapAnythingAdapter", "PRESETS"]
 #: random init needs ``--set ff3d.config=FILE.json`` (no random_config)
 PRESETS = preset_table(hub_preset(
     "mapanything", "facebook/map-anything", "CC BY-NC 4.0 (map-anything-apache: Apache-2.0)",
-    clone("mapanything", "pip install -e {dir}; offline: TORCH_HOME with hub/facebookresearch_dinov2_main (see "
-          "MapAnythingAdapter)"), "mapanything"))
+    clone("mapanything", "pip install -e {dir}; offline: TORCH_HOME with hub/facebookresearch_dinov2_main (a "
+          "facebookresearch/dinov2 checkout at b8931f7; see MapAnythingAdapter)"), "mapanything"))
 
 
 class MapAnythingAdapter(HubFF3D):
