@@ -1,5 +1,5 @@
 """The FF3D adapters against the REAL upstream packages (scripts/verify_upstream/ff3d_families.py), beside the
-stand-in tests of test_ff3d_adapters.py. Each family is skipped, with the reason, where its package is not
+stand-in tests of tests/plugins/ff3d/. Each family is skipped, with the reason, where its package is not
 installed (a fresh CI machine); ``benchmarks/gpu_check.sh`` and a scratch environment with the packages run them.
 Random initialisation, CPU, three rendered views; slow (a 1B network's forward pass on CPU)."""
 

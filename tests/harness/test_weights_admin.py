@@ -153,6 +153,9 @@ def test_every_builtin_with_weights_registers_them_and_its_load_check():
     from topobench.plugins.descriptors.catalog import PRESETS as DESCRIPTORS
     from topobench.plugins.ff3d.catalog import PRESETS as FF3D
 
+    from topobench.plugins.ff3d.common import FF3DPreset
+
+    assert all(isinstance(p, FF3DPreset) for p in FF3D.values())   # one preset shape for DA3 and the hub families
     reg = build_registry(entry_points=False)
     with_weights = {e.name: e for e in reg.entries() if e.weights}
     assert set(with_weights) == set(DESCRIPTORS) | set(FF3D)

@@ -21,5 +21,7 @@ def topobench_register(registry: "Registry") -> None:
     Fires once per plugin when the registry is first built (at the first command that needs plugins), for
     the built-in plugin and then for every entry point of the group ``topobench``, in that order. Call
     ``registry.add_descriptor/add_ff3d/add_method/add_dataset(name, factory, conf=...)``; a factory may be
-    a ``"module:attribute"`` string, imported only when the plugin is first used.
+    a ``"module:attribute"`` string, imported only when the plugin is first used. ``weights=[WeightSpec, …]``
+    (``topobench.plugins.weights``) declares the files it needs, which ``bench weights`` lists, verifies and
+    fetches.
     """
