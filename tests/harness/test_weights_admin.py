@@ -152,7 +152,6 @@ def test_every_builtin_with_weights_registers_them_and_its_load_check():
     how the file is checked to load."""
     from topobench.plugins.descriptors.catalog import PRESETS as DESCRIPTORS
     from topobench.plugins.ff3d.catalog import PRESETS as FF3D
-
     from topobench.plugins.ff3d.common import FF3DPreset
 
     assert all(isinstance(p, FF3DPreset) for p in FF3D.values())   # one preset shape for DA3 and the hub families
