@@ -204,3 +204,16 @@ def test_da3_conformance_with_real_weights_when_present():
 
     images, poses, K = rendered_view_set(8)
     check_ff3d(DA3("da3-small"), images, poses, np.repeat(K[None], len(images), 0))
+
+
+def test_da3_presets_of_one_repository_share_their_file():
+    """``shared_with`` names exactly the other presets of the same Hugging Face repository (da3-large and
+    da3-large-rays read one download), and each preset's weights are a fetchable direct URL."""
+    from topobench.plugins.ff3d.da3 import PRESETS
+
+    for name, p in PRESETS.items():
+        same_repo = {q for q, o in PRESETS.items() if o.repo == p.repo and q != name}
+        assert set(p.weights.shared_with) == same_repo, name
+        assert p.weights.source == f"https://huggingface.co/{p.repo}/resolve/main/model.safetensors"
+    assert PRESETS["da3-large-rays"].use_ray_pose and not PRESETS["da3-large"].use_ray_pose
+    assert PRESETS["da3-large-rays"].config == "da3-large"
