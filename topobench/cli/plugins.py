@@ -21,13 +21,15 @@ def add_parser(sub: Subparsers) -> None:
 def cmd_plugins(args: argparse.Namespace) -> int:
     """``bench plugins [NAME] [--kind K] [--format table|json]``: the table fits the terminal (≤ 100 columns);
     NAME gives one plugin's full detail (paths, install hint, licence, weights)."""
-    from topobench.cli.weights import weight_entries
     from topobench.harness import plugins_view as V
     from topobench.harness.registry import get_registry
+    from topobench.harness.weights_admin import weight_entries
 
     reg = get_registry()
     if args.name:
-        weights = {n: spec for n, (_, spec, _) in weight_entries().items()}
+        weights: dict = {}
+        for e, spec in weight_entries(reg):
+            weights.setdefault(e.name, spec)
         infos = [V.detail(e, weights) for e in V.find_entries(reg, args.name, args.kind)]
         print(V.to_json(infos) if args.format == "json" else
               "\n\n".join(V.render_detail(i, V.table_width()) for i in infos))
