@@ -24,7 +24,7 @@ def test_keyframe_ground_truth_in_enu_with_integer_ns_ids(fs):
     ds = _ds(root)
     (m,), (q,) = ds.map_sequences(), ds.query_sequences()
     ids, poses = truth["2020-03-26_13-32-55"]
-    assert m.frame_ids == ids and all(isinstance(i, int) and len(str(i)) == 19 for i in m.frame_ids)
+    assert m.extras["frame_ids"] == ids and all(isinstance(i, int) and len(str(i)) == 19 for i in m.extras["frame_ids"])
     assert len(m) == 5  # 9 frames, every 2nd a keyframe: GT only where GNSSPoses has a row
     np.testing.assert_allclose(m.poses[:, :2], poses[:, :2], atol=1e-6)
     np.testing.assert_allclose(se2.wrap(m.poses[:, 2] - poses[:, 2]), 0, atol=1e-6)
@@ -170,7 +170,7 @@ def test_gnss_accuracy_max_keeps_keyframes_within_the_bound(fs, capsys):
     (root / f"recording_{date}" / "keyframe_accuracy.txt").write_text("\n".join(rows) + "\n")
     ds = FourSeasonsDataset(data_root=str(root), map_recordings="1", query_recordings="1", gnss_accuracy_max=0.05)
     (m,) = ds.map_sequences()
-    assert m.frame_ids == [ids[0], ids[2], ids[4]]
+    assert m.extras["frame_ids"] == [ids[0], ids[2], ids[4]]
     assert "skipped 2 keyframes over gnss_accuracy_max 0.05 m" in capsys.readouterr().err
     assert ds.fingerprint["gnss_accuracy_max"] == 0.05
     assert "gnss_accuracy_max" not in _ds(root).fingerprint          # default off: every keyframe, as before

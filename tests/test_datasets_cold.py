@@ -41,7 +41,7 @@ def test_frames_poses_timestamps_and_yaw_convention(cold):
     d = np.diff(m.poses[:, :2], axis=0)
     motion = np.arctan2(d[:, 1], d[:, 0])
     assert np.abs(se2.wrap(motion - m.poses[:-1, 2])).max() < 0.05
-    assert m.labels == ["CR-A"] * 12
+    assert m.extras["labels"] == ["CR-A"] * 12
     assert m.intrinsics[0, 0] == pytest.approx(320 / np.tan(np.radians(68.9) / 2))
     assert m.frames[0].image_path.name.startswith("t1152886489.631946_")  # keys are the original names
     assert m.frames[0].load_image().shape == (48, 64, 3)

@@ -45,8 +45,8 @@ def test_frames_ground_truth_and_the_rtk_yaw_offset(rc):
     (m,), (q,) = ds.map_sequences(), ds.query_sequences()
     ts, enu = truth[A]
     assert len(m) == 24  # 25 listed, one PNG missing (chunk not downloaded)
-    np.testing.assert_array_equal(m.timestamps_us, ts)
-    assert m.timestamps_us.dtype == np.int64
+    np.testing.assert_array_equal(m.extras["timestamps_us"], ts)
+    assert m.extras["timestamps_us"].dtype == np.int64
     np.testing.assert_allclose(m.poses[:, :2], enu[:, :2], atol=1e-6)     # lever arm undone exactly
     np.testing.assert_allclose(se2.wrap(m.poses[:, 2] - enu[:, 2]), 0, atol=1e-6)
     assert any("rtk yaw offset 270°" in n for n in ds.notes)

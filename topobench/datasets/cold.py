@@ -27,6 +27,7 @@ from topobench.datasets.common import (
     DatasetFormatError,
     NamedSplitDataset,
     Problems,
+    Traversal,
     data_root,
     inside_root,
     interpolate_poses,
@@ -34,7 +35,7 @@ from topobench.datasets.common import (
     read_text,
 )
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Frame, Sequence
+from topobench.harness.specs import Frame
 
 __all__ = ["ColdDataset", "parse_image_name", "read_places", "read_odometry", "SPLITS"]
 
@@ -140,7 +141,6 @@ class ColdDataset(NamedSplitDataset):
         fx = width / 2 / np.tan(np.radians(hfov_deg) / 2)
         fy = height / 2 / np.tan(np.radians(vfov_deg) / 2)
         self.K = np.array([[fx, 0, width / 2], [0, fy, height / 2], [0, 0, 1.0]])
-        self.problems: dict[str, Problems] = {}
         self.image_size = (int(width), int(height))   # what the intrinsics describe (checked by datasets check)
 
     @cached_property
@@ -160,10 +160,10 @@ class ColdDataset(NamedSplitDataset):
         raise UserError(f"cold: no folder for sequence {name} under {self.root} (looked for *{name}); found "
                         f"{', '.join(p.name for p in found) or 'no sequence folders'}. {HINT}")
 
-    def load_sequence(self, name: str) -> Sequence:
-        """One traversal: frames in time order with file-name poses and interpolated odometry increments."""
+    def read_traversal(self, name: str, probs: Problems) -> Traversal:
+        """One traversal: frames in time order with file-name poses and interpolated odometry increments; the
+        place label of each frame in ``extras["labels"]`` (None where places.lst has none)."""
         folder = self._folder(name)
-        probs = Problems(name)
         cam, odom = folder / "std_cam", folder / "odom_scans" / "odom.tdf"
         for need in (cam, odom):
             if not need.exists():
@@ -200,11 +200,8 @@ class ColdDataset(NamedSplitDataset):
         keep = np.flatnonzero(ok)
         inc = odometry_increments(o[keep])
         frames = [Frame(k, float(uniq[i][0]), uniq[i][2], uniq[i][1], inc[k]) for k, i in enumerate(keep)]
-        seq = Sequence(name, frames, self.K.copy(), condition=SEQ_RE.search(name).group(2))
-        seq.labels = [labels.get(uniq[i][2].name) for i in keep]  # type: ignore[attr-defined]
-        self.problems[name] = probs
-        probs.report()
-        return seq
+        return Traversal(frames, self.K.copy(), condition=SEQ_RE.search(name).group(2),
+                         extras={"labels": [labels.get(uniq[i][2].name) for i in keep]})
 
     @property
     def fingerprint(self) -> dict[str, Any]:

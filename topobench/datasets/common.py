@@ -3,21 +3,26 @@ interpolation at image times, odometry increments, and explicit reporting of ski
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import sys
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Dataset, Sequence
+from topobench.harness.specs import Dataset, Frame, Sequence
 
-__all__ = ["NamedSplitDataset", "data_root", "data_status", "interpolate_poses",
-           "odometry_increments", "Problems", "DatasetFormatError", "read_text", "inside_root"]
+__all__ = ["NamedSplitDataset", "Traversal", "data_root", "data_status", "interpolate_poses",
+           "odometry_increments", "Problems", "DatasetFormatError", "read_text", "read_csv", "inside_root",
+           "common_route_mask"]
 
 
 class DatasetFormatError(UserError):
@@ -31,6 +36,34 @@ def read_text(path: Path) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise DatasetFormatError(f"{path}: not a text file (undecodable byte at offset {exc.start})") from None
+
+
+def read_csv(path: Path, need: Iterable[str]) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """A CSV file read **by header name**: its header (names stripped) and its non-empty rows with their line
+    numbers; a :class:`DatasetFormatError` names the columns in ``need`` that the header lacks."""
+    with io.StringIO(read_text(path), newline="") as fh:
+        reader = csv.reader(fh)
+        header = [h.strip() for h in next(reader, [])]
+        missing = [c for c in need if c not in header]
+        if missing:
+            raise DatasetFormatError(f"{path}:1: header lacks {', '.join(missing)} (got {', '.join(header)})")
+        return header, [(n, row) for n, row in enumerate(reader, 2) if row]
+
+
+def common_route_mask(positions: list[NDArray[np.float64]], radius: float) -> list[NDArray[np.bool_]]:
+    """Per traversal, which frames lie within ``radius`` metres of some frame of *every* other traversal."""
+    from scipy.spatial import cKDTree
+
+    trees = [cKDTree(p[:, :2]) for p in positions]
+    masks = []
+    for i, p in enumerate(positions):
+        m = np.ones(len(p), bool)
+        for j, tree in enumerate(trees):
+            if j != i:
+                d, _ = tree.query(p[:, :2], k=1)
+                m &= d <= radius
+        masks.append(m)
+    return masks
 
 
 def inside_root(root: Path, sub: str | os.PathLike[str], what: str) -> Path:
@@ -122,16 +155,69 @@ def odometry_increments(poses: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+@dataclass
+class Traversal:
+    """One traversal as an adapter reads it (:meth:`NamedSplitDataset.read_traversal`); the base turns it into
+    the :class:`~topobench.harness.specs.Sequence` of that name."""
+
+    frames: list[Frame]
+    intrinsics: NDArray[np.float64] | None = None
+    condition: str = ""
+    image_transform: str = ""
+    #: :attr:`Sequence.extras <topobench.harness.specs.Sequence.extras>`
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def poses(self) -> NDArray[np.float64]:
+        return np.array([f.pose for f in self.frames]).reshape(-1, 3)
+
+
 class NamedSplitDataset(Dataset):
-    """A real dataset whose split is two lists of traversal names (``map_names``, ``query_names``), each
-    loaded once by :meth:`load_sequence` (an adapter that must see all traversals together overrides
-    ``_sequences``)."""
+    """A real dataset whose split is two lists of traversal names (``map_names``, ``query_names``).
+
+    A template method: the base checks the names, gives each traversal a fresh :class:`Problems` (the skipped
+    data, in :attr:`problems`), has the adapter read it (hook :meth:`read_traversal`), lets the adapter see all
+    traversals together (hook :meth:`restrict`, e.g. RobotCar's common route), makes the
+    :class:`~topobench.harness.specs.Sequence` of each and reports the problems once. Adapters add free-text
+    :attr:`notes` (``bench datasets check`` prints both)."""
 
     map_names: list[str]
     query_names: list[str]
 
-    def load_sequence(self, name: str) -> Sequence:
+    @cached_property
+    def problems(self) -> dict[str, Problems]:
+        """Per traversal, in load order: what was skipped while reading it."""
+        return {}
+
+    @cached_property
+    def notes(self) -> list[str]:
+        """Observations about the data that are not skipped data (e.g. a ground-truth fallback)."""
+        return []
+
+    def read_traversal(self, name: str, problems: Problems) -> Traversal:
+        """Hook: read one traversal from the native layout, counting every skipped item in ``problems``."""
         raise NotImplementedError
+
+    def restrict(self, traversals: dict[str, Traversal]) -> dict[str, Traversal]:
+        """Hook: the traversals once all are read (an adapter restricts or completes them together); default
+        as read."""
+        return traversals
+
+    def _read(self, name: str) -> Traversal:
+        problems = self.problems[name] = Problems(name)
+        return self.read_traversal(name, problems)
+
+    def _finish(self, traversals: dict[str, Traversal]) -> dict[str, Sequence]:
+        out = {n: Sequence(n, t.frames, t.intrinsics, t.condition, t.image_transform, extras=t.extras)
+               for n, t in self.restrict(traversals).items()}
+        for n in traversals:
+            self.problems[n].report()
+        return out
+
+    def load_sequence(self, name: str) -> Sequence:
+        """One traversal on its own: read (:meth:`read_traversal`), restricted as a dataset of that traversal
+        alone (:meth:`restrict`), as a Sequence, its problems recorded and reported."""
+        return self._finish({name: self._read(name)})[name]
 
     @cached_property
     def _sequences(self) -> dict[str, Sequence]:
@@ -139,7 +225,7 @@ class NamedSplitDataset(Dataset):
             if "/" in n or "\\" in n or n in (".", "..") or n != n.strip():
                 raise UserError(f"{self.name}: {n!r} is not a sequence name (a name inside the data root, not a "
                                 "path); see dataset.map_sequences / dataset.query_sequences")
-        return {n: self.load_sequence(n) for n in dict.fromkeys(self.map_names + self.query_names)}
+        return self._finish({n: self._read(n) for n in dict.fromkeys(self.map_names + self.query_names)})
 
     def map_sequences(self) -> list[Sequence]:
         return [self._sequences[n] for n in self.map_names]

@@ -44,12 +44,13 @@ from topobench.datasets.common import (
     DatasetFormatError,
     NamedSplitDataset,
     Problems,
+    Traversal,
     data_root,
     inside_root,
     read_text,
 )
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Frame, Sequence
+from topobench.harness.specs import Frame
 
 __all__ = ["FourSeasonsDataset", "RECORDINGS", "read_transformations", "read_gnss_poses", "read_times",
            "read_vio", "read_calibration", "planar_from_camera", "planar_step"]
@@ -209,9 +210,6 @@ class FourSeasonsDataset(NamedSplitDataset):
         if self.gnss_accuracy_max is not None and not self.gnss_accuracy_max > 0:
             raise UserError(f"4seasons: dataset.gnss_accuracy_max must be a positive number of metres, "
                             f"not {gnss_accuracy_max!r}")
-        self.problems: dict[str, Problems] = {}
-        #: ``datasets check`` prints these (e.g. a T_S_AS with a translation: the scale order matters)
-        self.notes: list[str] = []
 
     @staticmethod
     def _recording(ref: str) -> str:
@@ -245,9 +243,9 @@ class FourSeasonsDataset(NamedSplitDataset):
         """ECEF → the common ENU (the first map recording's ``transform_e_gpsw``, inverted)."""
         return np.linalg.inv(read_transformations(self._frames_enu)["transform_e_gpsw"])
 
-    def load_sequence(self, date: str) -> Sequence:
+    def read_traversal(self, date: str, probs: Problems) -> Traversal:
+        """One recording's keyframes (see the module docstring); their ns ids in ``extras["frame_ids"]``."""
         rec = inside_root(self.root, f"recording_{date}", "4seasons: recording")
-        probs = Problems(date)
         if not rec.is_dir():
             found = sorted(p.name for p in self.root.glob("recording_*"))
             raise UserError(f"4seasons: no folder recording_{date} under {self.root}; found "
@@ -303,11 +301,7 @@ class FourSeasonsDataset(NamedSplitDataset):
         for k, (_fid, t, img, pose, Tv, _s) in enumerate(rows):
             odo = np.zeros(3) if k == 0 else planar_step(rows[k - 1][4], Tv, rows[k - 1][5])
             frames.append(Frame(k, t, img, pose, odo))
-        seq = Sequence(date, frames, K, condition=date)
-        seq.frame_ids = [r[0] for r in rows]  # type: ignore[attr-defined]  # 19-digit ns, kept as int
-        self.problems[date] = probs
-        probs.report()
-        return seq
+        return Traversal(frames, K, condition=date, extras={"frame_ids": [r[0] for r in rows]})  # 19-digit ns ints
 
     def _accurate_keyframes(self, rec: Path) -> set[int]:
         """Frame ids whose ``keyframe_accuracy.txt`` horizontal deviation is ≤ ``gnss_accuracy_max``."""

@@ -21,10 +21,8 @@ evaluated (``query_stride``; the runner composes the skipped odometry).
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -36,14 +34,17 @@ from topobench.datasets.common import (
     DatasetFormatError,
     NamedSplitDataset,
     Problems,
+    Traversal,
+    common_route_mask,
     data_root,
     inside_root,
     interpolate_poses,
+    read_csv,
     read_text,
 )
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
-from topobench.harness.specs import Frame, Sequence
+from topobench.harness.specs import Frame
 
 __all__ = ["RobotCarDataset", "demosaic_gbrg", "read_lut", "read_pose_csv", "read_vo", "read_camera_model",
            "rtk_yaw_offset", "common_route_mask"]
@@ -106,34 +107,27 @@ def read_pose_csv(path: Path, problems: Problems | None = None) -> dict[str, np.
     """``rtk.csv`` / ``ins.csv`` parsed **by header name** (the two files' columns are shifted by
     ``ins_status``): timestamps as int64 µs, northing, easting, yaw (NED, clockwise from North), velocities,
     roll and pitch (zero where the file has no such columns)."""
-    with io.StringIO(read_text(path), newline="") as fh:
-        reader = csv.reader(fh)
-        header = [h.strip() for h in next(reader, [])]
-        missing = [c for c in POSE_COLUMNS if c not in header]
-        if missing:
-            raise DatasetFormatError(f"{path}:1: header lacks {', '.join(missing)} (got {', '.join(header)})")
-        idx = {c: header.index(c) for c in POSE_COLUMNS}
-        # roll and pitch (both files have them): the INS → camera chain is a full SE(3); without them, level
-        tilt = [header.index(c) for c in ("roll", "pitch")] if {"roll", "pitch"} <= set(header) else []
-        rows: list[tuple] = []
-        for n, row in enumerate(reader, 2):
-            if not row:
-                continue
-            try:
-                ts = int(row[idx["timestamp"]])
-                vals = [float(row[idx[c]]) for c in POSE_COLUMNS[1:]]
-                rp = [float(row[k]) for k in tilt] or [0.0, 0.0]
-            except (ValueError, IndexError):
-                raise DatasetFormatError(f"{path}:{n}: malformed row {','.join(row)[:80]!r}") from None
-            if not np.all(np.isfinite(vals)):
-                if problems:
-                    problems.add(f"{path.name} rows with NaN", f"line {n}")
-                continue
-            if rows and ts <= rows[-1][0]:
-                if problems:
-                    problems.add(f"{path.name} rows with duplicated or non-monotonic timestamps", f"line {n}")
-                continue
-            rows.append((ts, *vals, *np.nan_to_num(rp)))
+    header, lines = read_csv(path, POSE_COLUMNS)
+    idx = {c: header.index(c) for c in POSE_COLUMNS}
+    # roll and pitch (both files have them): the INS → camera chain is a full SE(3); without them, level
+    tilt = [header.index(c) for c in ("roll", "pitch")] if {"roll", "pitch"} <= set(header) else []
+    rows: list[tuple] = []
+    for n, row in lines:
+        try:
+            ts = int(row[idx["timestamp"]])
+            vals = [float(row[idx[c]]) for c in POSE_COLUMNS[1:]]
+            rp = [float(row[k]) for k in tilt] or [0.0, 0.0]
+        except (ValueError, IndexError):
+            raise DatasetFormatError(f"{path}:{n}: malformed row {','.join(row)[:80]!r}") from None
+        if not np.all(np.isfinite(vals)):
+            if problems:
+                problems.add(f"{path.name} rows with NaN", f"line {n}")
+            continue
+        if rows and ts <= rows[-1][0]:
+            if problems:
+                problems.add(f"{path.name} rows with duplicated or non-monotonic timestamps", f"line {n}")
+            continue
+        rows.append((ts, *vals, *np.nan_to_num(rp)))
     if not rows:
         raise DatasetFormatError(f"{path}: no pose rows")
     a = np.array([r[1:] for r in rows], np.float64)
@@ -169,44 +163,21 @@ def rtk_yaw_offset(p: dict[str, np.ndarray], min_speed: float = 2.0) -> tuple[fl
 
 def read_vo(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """``vo/vo.csv`` → (source timestamps µs int64, planar steps (x, −y, −yaw) in the §0 FLU convention)."""
-    with io.StringIO(read_text(path), newline="") as fh:
-        reader = csv.reader(fh)
-        header = [h.strip() for h in next(reader, [])]
-        need = ("source_timestamp", "x", "y", "yaw")
-        missing = [c for c in need if c not in header]
-        if missing:
-            raise DatasetFormatError(f"{path}:1: header lacks {', '.join(missing)}")
-        idx = {c: header.index(c) for c in need}
-        ts, steps = [], []
-        for n, row in enumerate(reader, 2):
-            if not row:
-                continue
-            try:
-                ts.append(int(row[idx["source_timestamp"]]))
-                steps.append((float(row[idx["x"]]), -float(row[idx["y"]]), -float(row[idx["yaw"]])))
-            except (ValueError, IndexError):
-                raise DatasetFormatError(f"{path}:{n}: malformed row {','.join(row)[:80]!r}") from None
+    need = ("source_timestamp", "x", "y", "yaw")
+    header, lines = read_csv(path, need)
+    idx = {c: header.index(c) for c in need}
+    ts, steps = [], []
+    for n, row in lines:
+        try:
+            ts.append(int(row[idx["source_timestamp"]]))
+            steps.append((float(row[idx["x"]]), -float(row[idx["y"]]), -float(row[idx["yaw"]])))
+        except (ValueError, IndexError):
+            raise DatasetFormatError(f"{path}:{n}: malformed row {','.join(row)[:80]!r}") from None
     ts_a = np.array(ts, np.int64)
     if len(ts_a) > 1 and np.any(np.diff(ts_a) <= 0):
         bad = int(np.flatnonzero(np.diff(ts_a) <= 0)[0]) + 3
         raise DatasetFormatError(f"{path}:{bad}: source timestamps must increase")
     return ts_a, np.array(steps).reshape(-1, 3)
-
-
-def common_route_mask(positions: list[np.ndarray], radius: float) -> list[np.ndarray]:
-    """Per traversal, which frames lie within ``radius`` metres of some frame of *every* other traversal."""
-    from scipy.spatial import cKDTree
-
-    trees = [cKDTree(p[:, :2]) for p in positions]
-    masks = []
-    for i, p in enumerate(positions):
-        m = np.ones(len(p), bool)
-        for j, tree in enumerate(trees):
-            if j != i:
-                d, _ = tree.query(p[:, :2], k=1)
-                m &= d <= radius
-        masks.append(m)
-    return masks
 
 
 _LUTS: dict[tuple[str, int, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -258,8 +229,6 @@ class RobotCarDataset(NamedSplitDataset):
         self.overlap_radius = float(overlap_radius)
         self.polygon = self._parse_polygon(polygon)
         self.max_gap_us = int(float(max_gap_s) * 1e6)
-        self.problems: dict[str, Problems] = {}
-        self.notes: list[str] = []
 
     @staticmethod
     def _parse_polygon(text: str) -> np.ndarray | None:
@@ -307,10 +276,10 @@ class RobotCarDataset(NamedSplitDataset):
                 return c
         return None
 
-    def _raw(self, date: str) -> dict[str, Any]:
-        """One traversal, every frame with an image: µs timestamps, ENU camera poses, VO steps per interval."""
+    def read_traversal(self, date: str, probs: Problems) -> Traversal:
+        """One traversal, every frame with an image: ENU camera poses, the VO step of each interval as its
+        odometry, µs timestamps in ``extras["timestamps_us"]`` (:meth:`restrict` keeps the common route)."""
         folder = inside_root(self.root, date, "robotcar: traversal")
-        probs = self.problems.setdefault(date, Problems(date))
         if not folder.is_dir():
             found = sorted(p.name for p in self.root.iterdir() if p.is_dir())
             raise UserError(f"robotcar: no traversal folder {date} under {self.root}; found "
@@ -380,31 +349,31 @@ class RobotCarDataset(NamedSplitDataset):
             steps[k] = x
         if no_vo:
             probs.add("frame intervals without VO (odometry unknown there: zero motion assumed)", n=no_vo)
-        return {"ts": ts, "pose": enu, "steps": steps, "cam": cam}
+        frames = [BayerFrame(k, float(ts[k]) / 1e6, cam / f"{ts[k]}.png", enu[k], steps[k]) for k in range(len(ts))]
+        return Traversal(frames, extras={"timestamps_us": ts})
 
-    @cached_property
-    def _sequences(self) -> dict[str, Sequence]:
-        names = list(dict.fromkeys(self.map_names + self.query_names))
-        raw = {n: self._raw(n) for n in names}
+    def restrict(self, traversals: dict[str, Traversal]) -> dict[str, Traversal]:
+        """The route segment common to all traversals (or inside ``polygon``), with the camera model, the LUT and
+        the odometry of the dropped frames composed into the next kept one's."""
+        poses = {n: t.poses for n, t in traversals.items()}
         if self.polygon is not None:
             from matplotlib.path import Path as MplPath
 
             poly = MplPath(self.polygon)
-            masks = {n: poly.contains_points(r["pose"][:, :2]) for n, r in raw.items()}
-        elif len(raw) > 1 and self.overlap_radius > 0:
-            masks = dict(zip(raw, common_route_mask([r["pose"] for r in raw.values()], self.overlap_radius),
-                             strict=True))
+            masks = {n: poly.contains_points(p[:, :2]) for n, p in poses.items()}
+        elif len(poses) > 1 and self.overlap_radius > 0:
+            masks = dict(zip(poses, common_route_mask(list(poses.values()), self.overlap_radius), strict=True))
         else:
-            masks = {n: np.ones(len(r["ts"]), bool) for n, r in raw.items()}
+            masks = {n: np.ones(len(p), bool) for n, p in poses.items()}
         K, lut = self.K, self.lut_path
         transform = "bayer-gbrg" + (f"+lut:{hashlib.sha256(Path(lut).read_bytes()).hexdigest()[:16]}" if lut else "")
         out = {}
-        for n, r in raw.items():
+        for n, t in traversals.items():
             keep = np.flatnonzero(masks[n])
             if len(keep) == 0:
                 raise UserError(f"robotcar: {n}: no frame inside the common route (overlap_radius "
                                 f"{self.overlap_radius:g} m / polygon); check the traversals or the polygon")
-            dropped = len(r["ts"]) - len(keep)
+            dropped = len(t.frames) - len(keep)
             if dropped:
                 self.problems[n].add("frames outside the route segment common to all traversals", n=dropped)
             frames, prev = [], None
@@ -412,15 +381,11 @@ class RobotCarDataset(NamedSplitDataset):
                 odo = np.zeros(3)
                 if prev is not None:  # compose every step since the previous kept frame (the car drove there)
                     for j in range(prev + 1, i + 1):
-                        odo = se2.compose(odo, r["steps"][j])
-                frames.append(BayerFrame(k, float(r["ts"][i]) / 1e6, r["cam"] / f"{r['ts'][i]}.png", r["pose"][i],
-                                         odo, lut=lut))
+                        odo = se2.compose(odo, t.frames[j].odometry)
+                frames.append(replace(t.frames[i], index=k, odometry=odo, lut=lut))
                 prev = i
-            seq = Sequence(n, frames, K.copy(), condition=n, image_transform=transform)
-            seq.timestamps_us = r["ts"][keep]  # type: ignore[attr-defined]  # µs, kept as int64
-            out[n] = seq
-        for probs in self.problems.values():
-            probs.report()
+            out[n] = Traversal(frames, K.copy(), condition=n, image_transform=transform,
+                               extras={"timestamps_us": t.extras["timestamps_us"][keep]})  # µs, kept as int64
         return out
 
     @property

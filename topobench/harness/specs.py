@@ -135,6 +135,10 @@ class Sequence:
     #: How ``Frame.load_image`` turns the files into pixels when that is not a plain decode (e.g. RobotCar's
     #: Bayer demosaicing and undistortion LUT); part of every cache key of the images.
     image_transform: str = ""
+    #: What an adapter knows of the traversal beyond the contract, by name (e.g. COLD's per-frame place
+    #: ``labels``, 4Seasons' nanosecond ``frame_ids``, RobotCar's microsecond ``timestamps_us``); no cache key
+    #: and no result reads it.
+    extras: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.frames)
