@@ -25,9 +25,7 @@ import topobench.plugins
 from topobench.harness.registry import build_registry
 
 #: (class, constructor parameter) that is not configuration, each with the issue that removes it
-NOT_CONFIGURATION = {
-    ("SyntheticDataset", "progress"): "issue 19: progress reaches plugins through the context, not a keyword",
-}
+NOT_CONFIGURATION: dict[tuple[str, str], str] = {}
 
 
 def _json(value: Any) -> Any:

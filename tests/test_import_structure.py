@@ -27,14 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 #: (importer, imported) pairs tolerated for now, each with the issue that removes it
-KNOWN: dict[tuple[str, str], str] = {
-    # issue 19 (progress and cache handed to plugins through the context); datasets/synthetic is edited elsewhere
-    ("topobench.datasets.synthetic.dataset", "topobench.harness.progress"): "issue 19: progress via the context",
-    ("topobench.datasets.synthetic.dataset", "topobench.harness.cache"): "issue 19: cache access via the context",
-    ("topobench.datasets.synthetic.dataset", "topobench.harness.integrity"): "issue 19: verification via the context",
-    ("topobench.datasets.synthetic.dataset", "topobench.harness.validate"): "issue 19: declared ranges in the specs",
-    ("topobench.datasets.synthetic.generator", "topobench.harness.cache"): "issue 19: cache access via the context",
-}
+KNOWN: dict[tuple[str, str], str] = {}
 
 FROM_SHARED = ("topobench.leaderboard", "topobench.localization")
 PLUGINS = ("topobench.plugins", "topobench.datasets")

@@ -89,9 +89,9 @@ def test_a_world_that_cannot_be_repaired_is_one_line(world, private_world, monke
     from topobench.datasets.synthetic import dataset as D
     from topobench.harness.errors import UserError
 
-    monkeypatch.setattr(D, "verify_world", lambda d: ("night/000001.png does not match", {}))
+    monkeypatch.setattr(D, "verify_world", lambda d, store=None: ("night/000001.png does not match", {}))
     monkeypatch.setattr(D, "generate", lambda cfg, root, progress=None: Path(root) / world.name)
-    monkeypatch.setattr(D, "discard_world", lambda d: None)
+    monkeypatch.setattr(D, "discard_world", lambda d, store=None: None)
     ds = D.SyntheticDataset(route_fraction=0.12, width=64, height=48, root=str(private_world))
     with pytest.raises(UserError, match="night/000001.png does not match, even after regenerating"):
         ds.query_sequences()

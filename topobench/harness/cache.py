@@ -18,11 +18,11 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from topobench.harness.integrity import hash_file  # noqa: F401 - re-exported (the cache's historical name)
+from topobench.harness.specs import ArtifactStore, default_cache_dir, key_of  # noqa: F401 - re-exported
 
 __all__ = ["Cache", "default_cache_dir", "hash_bytes", "hash_file", "key_of", "KNOWN_KINDS", "FILES_NAME"]
 
@@ -90,27 +90,15 @@ def _files_of(root: Path) -> dict[str, list]:
     return out
 
 
-def default_cache_dir() -> Path:
-    env = os.environ.get("TOPOBENCH_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "topobench"
-
-
 def hash_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def key_of(*parts: Any) -> str:
-    """Content key of JSON-serialisable parts (fingerprints, configs, input hashes)."""
-    blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
-class Cache:
+class Cache(ArtifactStore):
     """A content-keyed store. ``enabled=False`` (``--no-cache``) computes everything and stores nothing;
-    ``overwrite=True`` (``--overwrite``) recomputes and replaces existing entries."""
+    ``overwrite=True`` (``--overwrite``) recomputes and replaces existing entries. As the
+    :class:`~topobench.harness.specs.ArtifactStore` of a run's plugin context it also holds what plugins
+    generate (the synthetic worlds, under ``worlds/``), whatever ``enabled`` and ``overwrite`` say."""
 
     def __init__(self, root: Path | None = None, *, enabled: bool = True, overwrite: bool = False) -> None:
         self.root = Path(root) if root is not None else default_cache_dir()

@@ -124,8 +124,9 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
     from topobench.harness.grid import expand_grid, split_list
     from topobench.harness.registry import get_registry
     from topobench.harness.results import find_existing, iter_results
-    from topobench.harness.runner import Resolved, RunSpec, execute_run, planned_run
+    from topobench.harness.runner import Resolved, RunSpec, bind_dataset, execute_run, planned_run
     from topobench.harness.scheduler import parse_gpus, run_grid
+    from topobench.harness.specs import PluginContext
 
     registry = get_registry()
     progress = ProgressPrinter(quiet=args.quiet)
@@ -155,10 +156,12 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
             check("ff3d", RunSpec(methods[0], descs[0], f, datasets[0], "", 0, sets))
     set_current(progress)  # a world generated on first use reports here (bars on a terminal; --quiet)
     datasets_cache: dict = {}
+    cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
+                  overwrite=args.overwrite)
 
     def queries_of(name: str) -> list[str]:
         res = Resolved(RunSpec(methods[0], descs[0], ff3ds[0], name, "", 0, sets), registry)
-        ds = res.entries["dataset"].create(**res.overrides["dataset"])
+        ds = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]), PluginContext(progress, cache))
         datasets_cache[name] = ds
         return [q.name for q in ds.query_sequences()]
 
@@ -175,8 +178,6 @@ def _run(args: argparse.Namespace, variants: Sequence[dict[str, str]] = ({},), p
                 seen.add(key)
                 specs.append(spec)
     out = Path(args.out)
-    cache = Cache(Path(args.cache_dir) if args.cache_dir else None, enabled=not args.no_cache,
-                  overwrite=args.overwrite)
     workers = len(gpus) if gpus else _workers(args.workers)
     progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root}; "
                   f"{'GPUs ' + ','.join(gpus) if gpus else str(workers) + ' worker(s)'})")

@@ -9,7 +9,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,12 +27,12 @@ from topobench.harness.integrity import file_sha256
 from topobench.harness.metrics import pose_errors, summarize
 from topobench.harness.registry import Registry, get_registry
 from topobench.harness.results import RunResult, find_existing, make_run, read_result, write_result
-from topobench.harness.specs import Dataset, Descriptor, MethodContext, QueryFrame, Sequence
+from topobench.harness.specs import Dataset, Descriptor, MethodContext, PluginContext, Progress, QueryFrame, Sequence
 from topobench.harness.timing import StageTimer
 
-__all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descriptors", "query_stream", "Progress"]
+__all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descriptors", "query_stream", "Progress",
+           "bind_dataset"]
 
-Progress = Callable[[str, int, int], None]
 
 
 @dataclass
@@ -198,6 +198,15 @@ def map_dir_of(spec: RunSpec, cache: Cache, registry: Registry | None = None, ou
     return path
 
 
+def bind_dataset(dataset: Any, context: PluginContext) -> Any:
+    """Hand a created dataset the run's progress and artifact store (:meth:`Dataset.bind`; a dataset that
+    does not derive from :class:`Dataset` and has no ``bind`` keeps the defaults); returns the dataset."""
+    bind = getattr(dataset, "bind", None)
+    if callable(bind):
+        bind(context)
+    return dataset
+
+
 def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
                 rerun: bool = False, progress: Progress | None = None,
                 objects: dict[str, Any] | None = None, map_only: bool = False) -> RunResult | Path | None:
@@ -215,7 +224,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     t_start = time.perf_counter()
     dkey = ("dataset", spec.dataset, config_hash(res.plugin_conf["dataset"]))
     if dkey not in objects:
-        objects[dkey] = res.entries["dataset"].create(**res.overrides["dataset"])
+        objects[dkey] = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]),
+                                     PluginContext(progress, cache))
     dataset: Dataset = objects[dkey]
     desc_key = ("descriptor", spec.descriptor, config_hash(res.plugin_conf["descriptor"]), spec.dataset)
     if desc_key not in objects:

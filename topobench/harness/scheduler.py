@@ -20,6 +20,7 @@ from typing import Any
 from topobench.harness.errors import UserError
 from topobench.harness.progress import ProgressPrinter
 from topobench.harness.runner import RunSpec
+from topobench.harness.specs import PluginContext
 
 __all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs", "costliest_first"]
 
@@ -69,22 +70,23 @@ def _cache():
 
 def _prepare_fit(spec: RunSpec) -> None:
     from topobench.harness.registry import get_registry
-    from topobench.harness.runner import Resolved, fit_descriptor
+    from topobench.harness.runner import Resolved, bind_dataset, fit_descriptor
 
     res = Resolved(spec, get_registry())
-    ds = res.entries["dataset"].create(**res.overrides["dataset"])
+    cache = _cache()
+    ds = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]), PluginContext(store=cache))
     desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
-    fit_descriptor(desc, ds.map_sequences(), _cache())
+    fit_descriptor(desc, ds.map_sequences(), cache)
 
 
 def _prepare_descriptors(spec: RunSpec, seq_name: str) -> None:
     from topobench.harness.registry import get_registry
-    from topobench.harness.runner import Resolved, compute_descriptors, fit_descriptor
+    from topobench.harness.runner import Resolved, bind_dataset, compute_descriptors, fit_descriptor
 
     res = Resolved(spec, get_registry())
-    ds = res.entries["dataset"].create(**res.overrides["dataset"])
-    desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
     cache = _cache()
+    ds = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]), PluginContext(store=cache))
+    desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
     fit_descriptor(desc, ds.map_sequences(), cache)
     seq = next(s for s in ds.map_sequences() + ds.query_sequences() if s.name == seq_name)
     compute_descriptors(desc, seq, cache)

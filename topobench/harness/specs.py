@@ -7,12 +7,14 @@ and typed on purpose; ``topobench.testing`` has a conformance helper to check an
 from __future__ import annotations
 
 import abc
+import hashlib
 import json
+import math
 import os
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +34,13 @@ __all__ = [
     "MethodContext",
     "load_image",
     "directory_size",
+    "Spec",
+    "Progress",
+    "ArtifactStore",
+    "PluginContext",
+    "default_context",
+    "key_of",
+    "default_cache_dir",
 ]
 
 
@@ -43,6 +52,126 @@ def load_image(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     if img is None:
         raise FileNotFoundError(f"cannot read image {path}")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+# ---------------------------------------------------------------------------------- what plugins are handed
+def key_of(*parts: Any) -> str:
+    """Content key (sha256 hex) of JSON-serialisable parts (fingerprints, configs, input hashes): every cache
+    key of topobench and the synthetic world's fingerprint."""
+    blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def default_cache_dir() -> Path:
+    """The cache root when none is configured: ``$TOPOBENCH_CACHE``, else ``$XDG_CACHE_HOME/topobench`` (or
+    ``~/.cache/topobench``)."""
+    env = os.environ.get("TOPOBENCH_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "topobench"
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A configuration key's declared type and range: ``lo``/``hi`` bounds (``None``: unbounded), open or
+    closed, or a set of ``choices``. Floats must be finite. A plugin declares its keys' ranges as a class
+    attribute ``conf_specs`` (key → Spec); the harness checks them before any work
+    (:mod:`topobench.harness.validate`) and ``bench run --show-config`` prints them."""
+
+    type: type
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] | None = None
+
+    def allowed(self) -> str:
+        """The allowed values in words, e.g. ``a float in [0, 1]``, ``an integer ≥ 1``."""
+        if self.choices is not None:
+            return "one of " + ", ".join(self.choices)
+        kind = {int: "an integer", float: "a finite number", bool: "true or false", str: "a string"}.get(
+            self.type, self.type.__name__)
+        if self.lo is not None and self.hi is not None:
+            return f"{kind} in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        if self.lo is not None:
+            return f"{kind} {'>' if self.lo_open else '≥'} {self.lo:g}"
+        if self.hi is not None:
+            return f"{kind} {'<' if self.hi_open else '≤'} {self.hi:g}"
+        return kind
+
+    def ok(self, value: Any) -> bool:
+        if self.choices is not None:
+            return value in self.choices
+        if self.type is bool:
+            return isinstance(value, bool)
+        if self.type in (int, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                return False
+            if self.type is int and not float(value).is_integer():
+                return False
+            v = float(value)
+            if not math.isfinite(v):
+                return False
+            if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
+                return False
+            if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
+                return False
+            return True
+        return isinstance(value, self.type)
+
+
+class Progress(Protocol):
+    """Where a plugin reports a counted stage: ``progress(label, done, total)`` (bars on a terminal, plain
+    lines in a log; ``--quiet`` silences it)."""
+
+    def __call__(self, label: str, done: int, total: int) -> None: ...
+
+
+class ArtifactStore:
+    """Where a plugin keeps what it generates itself and reuses (a synthetic world): one directory per
+    ``kind`` under the cache root, and the content check of the files there.
+
+    The harness hands its cache (a subclass, :class:`topobench.harness.cache.Cache`) in the
+    :class:`PluginContext`, so ``--cache-dir`` applies; this base is the default cache directory. Generated
+    inputs are not cached results: ``--no-cache`` and ``--overwrite`` do not apply to them."""
+
+    def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
+        self.root = Path(root) if root is not None else default_cache_dir()
+
+    def directory(self, kind: str) -> Path:
+        """The directory of the entries of ``kind`` (not created)."""
+        return self.root / kind
+
+    def verified_hashes(self, directory: Path, files: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
+        """(sha256 of each file of ``directory`` now, the hashes recorded by the previous check): cheap after
+        the first time (:mod:`topobench.harness.integrity`); an unreadable file raises :class:`OSError`."""
+        from topobench.harness.integrity import verified_hashes
+
+        return verified_hashes(directory, files)
+
+    def forget(self, directory: Path) -> None:
+        """Drop what the checks remember of ``directory`` (it was removed or replaced)."""
+        from topobench.harness.integrity import forget
+
+        forget(directory)
+
+
+@dataclass(frozen=True)
+class PluginContext:
+    """What the harness hands a plugin besides its configuration (:meth:`Dataset.bind`): where to report
+    progress and where to keep and verify what it generates. Plugins import nothing else of the harness."""
+
+    progress: Progress | None = None
+    store: ArtifactStore = field(default_factory=ArtifactStore)
+
+
+def default_context() -> PluginContext:
+    """The context of a plugin used outside a run (a script, ``bench world preview``): the process's progress
+    printer on stderr and the default cache directory."""
+    from topobench.harness.progress import current
+
+    return PluginContext(current(), ArtifactStore())
 
 
 # ----------------------------------------------------------------------------------------------- descriptors
@@ -158,6 +287,14 @@ class Dataset(abc.ABC):
     motion_noise: tuple[float, float, float] = (0.025, 0.010, 0.015)
     #: Evaluate every k-th query frame, composing the odometry of the skipped ones (RobotCar: 10).
     query_stride: int = 1
+    #: The harness's services for this dataset (set by :meth:`bind`; ``None``: :func:`default_context`).
+    context: PluginContext | None = None
+
+    def bind(self, context: PluginContext) -> Dataset:
+        """Receive the harness's progress and artifact store before any sequence is read (the harness binds
+        every dataset it creates for a run); returns the dataset."""
+        self.context = context
+        return self
 
     @abc.abstractmethod
     def map_sequences(self) -> list[Sequence]:

@@ -10,65 +10,17 @@ of key → :class:`Spec`), checked by :func:`check_plugin_conf`.
 from __future__ import annotations
 
 import difflib
-import math
 import os
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+from topobench.harness.specs import Spec  # the declared ranges are data of the specs (plugins declare them)
 
 __all__ = ["Spec", "CORE_SPECS", "CROSS_CHECKS", "check_core", "check_value", "check_plugin_conf", "parse_seeds",
            "require_names", "check_names", "writable_dir", "output_file", "describe"]
-
-
-@dataclass(frozen=True)
-class Spec:
-    """A key's declared type and range: ``lo``/``hi`` bounds (``None``: unbounded), open or closed, or a set of
-    ``choices``. Floats must be finite."""
-
-    type: type
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    choices: tuple[str, ...] | None = None
-
-    def allowed(self) -> str:
-        """The allowed values in words, e.g. ``a float in [0, 1]``, ``an integer ≥ 1``."""
-        if self.choices is not None:
-            return "one of " + ", ".join(self.choices)
-        kind = {int: "an integer", float: "a finite number", bool: "true or false", str: "a string"}.get(
-            self.type, self.type.__name__)
-        if self.lo is not None and self.hi is not None:
-            return f"{kind} in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
-        if self.lo is not None:
-            return f"{kind} {'>' if self.lo_open else '≥'} {self.lo:g}"
-        if self.hi is not None:
-            return f"{kind} {'<' if self.hi_open else '≤'} {self.hi:g}"
-        return kind
-
-    def ok(self, value: Any) -> bool:
-        if self.choices is not None:
-            return value in self.choices
-        if self.type is bool:
-            return isinstance(value, bool)
-        if self.type in (int, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                return False
-            if self.type is int and not float(value).is_integer():
-                return False
-            v = float(value)
-            if not math.isfinite(v):
-                return False
-            if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
-                return False
-            if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
-                return False
-            return True
-        return isinstance(value, self.type)
 
 
 def _p(lo_open: bool = False, hi_open: bool = False) -> Spec:

@@ -15,11 +15,8 @@ from typing import Any
 import numpy as np
 
 from topobench.datasets.synthetic.generator import WorldConfig, config_from, generate
-from topobench.harness.cache import default_cache_dir, key_of
 from topobench.harness.errors import UserError
-from topobench.harness.integrity import forget, verified_hashes
-from topobench.harness.specs import Dataset, Frame, Sequence
-from topobench.harness.validate import Spec
+from topobench.harness.specs import ArtifactStore, Dataset, Frame, Sequence, Spec, default_context, key_of
 
 #: a world staging directory (``.tmp-world-*``) untouched this long belongs to a generation that died
 STALE_STAGING_S = 30 * 60
@@ -34,11 +31,13 @@ _PROFILES = {
 
 
 class SyntheticDataset(Dataset):
-    """A rendered world generated into the cache on first use (``bench world preview`` shows it)."""
+    """A rendered world generated on first use into the ``worlds/`` directory of the artifact store the harness
+    binds (:class:`~topobench.harness.specs.PluginContext`; ``--cache-dir``), or into ``root`` when that is
+    configured; progress goes to the context's printer (``bench world preview`` shows the world)."""
 
     default_conf: dict[str, Any] = {"kind": "indoor", "seed": 0, "route_fraction": 1.0, "map_traversals": 3,
                                     "width": 320, "height": 240, "noisy_odometry": True, "root": None}
-    #: declared ranges of the keys (checked before any work; :mod:`topobench.harness.validate`). Images
+    #: declared ranges of the keys (checked before any work by :mod:`topobench.harness.validate`). Images
     #: narrower than 16 pixels leave the descriptors and the FF3D matcher nothing to work with.
     conf_specs: dict[str, Spec] = {"kind": Spec(str, choices=tuple(_PROFILES)), "seed": Spec(int, 0),
                                    "route_fraction": Spec(float, 0.0, 1.0, lo_open=True),
@@ -47,7 +46,7 @@ class SyntheticDataset(Dataset):
 
     def __init__(self, kind: str = "indoor", seed: int = 0, route_fraction: float = 1.0, map_traversals: int = 3,
                  width: int = 320, height: int = 240, noisy_odometry: bool = True, root: str | None = None,
-                 progress=None, **overrides: Any) -> None:
+                 **overrides: Any) -> None:
         for key, value in (("kind", kind), ("seed", seed), ("route_fraction", route_fraction),
                            ("map_traversals", map_traversals), ("width", width), ("height", height)):
             if not self.conf_specs[key].ok(value):
@@ -61,7 +60,6 @@ class SyntheticDataset(Dataset):
         self.tolerances = _PROFILES[kind]["tolerances"]
         self.motion_noise = _PROFILES[kind]["motion_noise"]
         self._root = Path(root) if root else None
-        self._progress = progress
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -78,19 +76,18 @@ class SyntheticDataset(Dataset):
         against the manifest's ``content_sha256`` (a stamp file makes the check one ``stat`` per image after
         the first time). A corrupt world (a changed, truncated or missing image, a broken manifest) is reported
         in one line and regenerated; if regeneration cannot fix it, a :class:`UserError` names the file."""
-        from topobench.harness.progress import current
-
-        root = self._root if self._root is not None else default_cache_dir() / "worlds"
+        context = self.context or default_context()
+        store, progress = context.store, context.progress
+        root = self._root if self._root is not None else store.directory("worlds")
         sweep_stale_staging(root)
-        progress = self._progress or current()
-        directory = generate(self.config, self._root, progress=progress)
-        problem, manifest = verify_world(directory)
+        directory = generate(self.config, root, progress=progress)
+        problem, manifest = verify_world(directory, store)
         if problem is None:
             return directory, manifest
         print(f"warning: synthetic world {directory}: {problem}; regenerating it", file=sys.stderr)
-        discard_world(directory)
-        directory = generate(self.config, self._root, progress=progress)
-        problem, manifest = verify_world(directory)
+        discard_world(directory, store)
+        directory = generate(self.config, root, progress=progress)
+        problem, manifest = verify_world(directory, store)
         if problem is not None:
             raise UserError(f"synthetic world {directory}: {problem}, even after regenerating it")
         return directory, manifest
@@ -135,9 +132,9 @@ class SyntheticDataset(Dataset):
         return {"name": self.name, "world": self.config.fingerprint, "noisy_odometry": self.noisy_odometry}
 
 
-def verify_world(directory: Path) -> tuple[str | None, dict[str, Any]]:
+def verify_world(directory: Path, store: ArtifactStore | None = None) -> tuple[str | None, dict[str, Any]]:
     """``(None, manifest)`` when every image of the world matches the manifest's ``content_sha256``, else
-    ``(what is wrong, {})``."""
+    ``(what is wrong, {})``; the images are hashed by the ``store``'s check (default: the default one)."""
     try:
         manifest = json.loads((directory / "manifest.json").read_text())
         files = [f["file"] for s in manifest["sequences"] for f in s["frames"]]
@@ -145,7 +142,7 @@ def verify_world(directory: Path) -> tuple[str | None, dict[str, Any]]:
     except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
         return f"manifest.json is unreadable or malformed ({type(exc).__name__})", {}
     try:
-        hashes, previous = verified_hashes(directory, files)
+        hashes, previous = (store or ArtifactStore()).verified_hashes(directory, files)
     except OSError as exc:
         name = os.path.relpath(exc.filename, directory) if exc.filename else "an image"
         return f"{name} is missing or unreadable", {}
@@ -157,15 +154,16 @@ def verify_world(directory: Path) -> tuple[str | None, dict[str, Any]]:
     return None, manifest
 
 
-def discard_world(directory: Path) -> None:
-    """Remove a corrupt world: renamed aside first (atomic), so no reader sees half of it."""
+def discard_world(directory: Path, store: ArtifactStore | None = None) -> None:
+    """Remove a corrupt world: renamed aside first (atomic), so no reader sees half of it; the ``store``
+    forgets what it knew of the files."""
     aside = Path(tempfile.mkdtemp(prefix=".tmp-world-discard-", dir=directory.parent))
     try:
         os.replace(directory, aside / "w")
     except OSError:
         pass
     shutil.rmtree(aside, ignore_errors=True)
-    forget(directory)
+    (store or ArtifactStore()).forget(directory)
 
 
 def sweep_stale_staging(root: Path, older_than: float = STALE_STAGING_S) -> list[Path]:

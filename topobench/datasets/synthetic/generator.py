@@ -22,10 +22,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from topobench.datasets.synthetic.lineage import SAME_PIXELS
 from topobench.datasets.synthetic.renderer import Camera, render
 from topobench.datasets.synthetic.world import GENERATOR_VERSION, INDOOR, OUTDOOR, build_world
 from topobench.geometry import se2
-from topobench.harness.cache import default_cache_dir, key_of
+from topobench.harness.specs import default_cache_dir, key_of
 
 __all__ = ["WorldConfig", "Traversal", "make_traversals", "generate", "PRESETS"]
 
@@ -84,10 +85,16 @@ def _code_of(path: Path) -> str:
     return ast.dump(tree)
 
 
+def _code_hash(path: Path) -> str:
+    """The sha256 of the module's code (:func:`_code_of`), or that of the earlier code it is declared to make
+    the same pixels as (:data:`~topobench.datasets.synthetic.lineage.SAME_PIXELS`)."""
+    h = hashlib.sha256(_code_of(path).encode()).hexdigest()
+    return SAME_PIXELS.get(h, h)
+
+
 def _source_hash() -> str:
     here = Path(__file__).resolve().parent
-    return key_of([hashlib.sha256(_code_of(here / f).encode()).hexdigest()
-                   for f in ("world.py", "renderer.py", "generator.py")])
+    return key_of([_code_hash(here / f) for f in ("world.py", "renderer.py", "generator.py")])
 
 
 PRESETS: dict[str, WorldConfig] = {
