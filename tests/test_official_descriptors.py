@@ -115,7 +115,7 @@ def test_without_weights_one_clear_message_before_any_work(tmp_path):
 
 
 def test_netvlad_architecture_and_mat_loading(tmp_path):
-    from tests.dataset_fixtures import write_netvlad_mat
+    from tests.datasets.fixtures import write_netvlad_mat
     from topobench.plugins.descriptors.netvlad import build_netvlad, load_netvlad_mat
 
     assert _params(build_netvlad(whiten_dim=None)) / 1e6 == pytest.approx(14.78, abs=0.006)

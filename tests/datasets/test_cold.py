@@ -1,10 +1,10 @@
-"""The COLD-Freiburg adapter on fixtures in its exact native format (tests/dataset_fixtures.py)."""
+"""The COLD-Freiburg adapter on fixtures in its exact native format (tests/datasets/fixtures.py)."""
 
 import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.dataset_fixtures import assert_odometry_composes_to_ground_truth, write_cold, write_cold_sequence
+from tests.datasets.fixtures import assert_odometry_composes_to_ground_truth, write_cold, write_cold_sequence
 from topobench.datasets.cold import ColdDataset, parse_image_name
 from topobench.geometry import se2
 from topobench.harness.errors import UserError

@@ -1,10 +1,10 @@
-"""The 4Seasons adapter on fixtures in its exact native format (tests/dataset_fixtures.py)."""
+"""The 4Seasons adapter on fixtures in its exact native format (tests/datasets/fixtures.py)."""
 
 import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.dataset_fixtures import assert_odometry_composes_to_ground_truth, write_4seasons
+from tests.datasets.fixtures import assert_odometry_composes_to_ground_truth, write_4seasons
 from topobench.datasets.fourseasons import FourSeasonsDataset, read_gnss_poses, read_transformations
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
@@ -116,7 +116,7 @@ def test_bench_datasets_check_4seasons(fs):
 # ------------------------------------------------------------------ the authors' scale order and accuracy filter
 def _with_lever(root, date, lever):
     """Give ``date``'s transform_S_AS a translation ``lever`` (its rotation unchanged)."""
-    from tests.dataset_fixtures import TRANSFORMATIONS
+    from tests.datasets.fixtures import TRANSFORMATIONS
 
     path = root / f"recording_{date}" / "Transformations.txt"
     old = "0.000000,0.000000,0.000000,0.000590,-0.005845,0.005162,0.999969"
@@ -128,7 +128,7 @@ def test_scale_is_applied_after_T_S_AS_as_libartipy(fs):
     """With a lever L in T_S_AS, libartipy's ``inv(T_w_gpsw) · diag(s) · T_S_AS`` puts every keyframe at
     p_S = s·(R t + L) = (the lever-free point) + s·L, so the ENU position moves by R(T_w_gpsw)ᵀ (s·L); the README's
     ``T_S_AS · (s·t)`` would move it by R(T_w_gpsw)ᵀ L (here s = 0.8: 20 % of the lever apart)."""
-    from tests.dataset_fixtures import TRANSFORMATIONS, _parse_T
+    from tests.datasets.fixtures import TRANSFORMATIONS, _parse_T
 
     root, truth = fs
     date = "2020-03-26_13-32-55"

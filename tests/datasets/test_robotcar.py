@@ -1,10 +1,10 @@
-"""The RobotCar adapter on fixtures in its exact native format (tests/dataset_fixtures.py)."""
+"""The RobotCar adapter on fixtures in its exact native format (tests/datasets/fixtures.py)."""
 
 import cv2
 import numpy as np
 import pytest
 
-from tests.dataset_fixtures import (
+from tests.datasets.fixtures import (
     BAYER_RGB,
     RTK_HEADER,
     assert_odometry_composes_to_ground_truth,
@@ -133,7 +133,7 @@ def test_missing_pieces_are_named(rc):
 def test_ins_to_camera_is_the_full_se3_chain_with_roll_and_pitch():
     """The SDK chain ``T_world_ins · inv(T_ins)`` by hand: NED rotation Rz(yaw)·Ry(pitch)·Rx(roll) from
     elementary matrices, the camera at p_ins + R t_ins→cam, its heading that of R·R_ins→cam's x axis."""
-    from tests.dataset_fixtures import INS_EXTRINSICS
+    from tests.datasets.fixtures import INS_EXTRINSICS
     from topobench.datasets.robotcar import camera_in_world, read_extrinsics
 
     roll, pitch, yaw = np.radians(2.0), np.radians(-2.0), np.radians(30.0)

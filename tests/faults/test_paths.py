@@ -112,7 +112,7 @@ def test_plot_into_a_missing_directory_creates_it(baseline, tmp_path, bench):
 
 
 def test_sequence_names_stay_inside_the_data_root(tmp_path):
-    from tests.dataset_fixtures import write_cold
+    from tests.datasets.fixtures import write_cold
 
     root = tmp_path / "cold"
     write_cold(root)

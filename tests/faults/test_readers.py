@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.dataset_fixtures import write_cold
+from tests.datasets.fixtures import write_cold
 from tests.faults.conftest import one_line_error
 
 
