@@ -56,15 +56,13 @@ def load_image(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
 
 # ---------------------------------------------------------------------------------- what plugins are handed
 def key_of(*parts: Any) -> str:
-    """Content key (sha256 hex) of JSON-serialisable parts (fingerprints, configs, input hashes): every cache
-    key of topobench and the synthetic world's fingerprint."""
+    """Content key (sha256 hex) of JSON-serialisable parts: every cache key and the world fingerprint."""
     blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
 def default_cache_dir() -> Path:
-    """The cache root when none is configured: ``$TOPOBENCH_CACHE``, else ``$XDG_CACHE_HOME/topobench`` (or
-    ``~/.cache/topobench``)."""
+    """The unconfigured cache root: ``$TOPOBENCH_CACHE``, else ``${XDG_CACHE_HOME:-~/.cache}/topobench``."""
     env = os.environ.get("TOPOBENCH_CACHE")
     if env:
         return Path(env)
@@ -74,10 +72,9 @@ def default_cache_dir() -> Path:
 
 @dataclass(frozen=True)
 class Spec:
-    """A configuration key's declared type and range: ``lo``/``hi`` bounds (``None``: unbounded), open or
-    closed, or a set of ``choices``. Floats must be finite. A plugin declares its keys' ranges as a class
-    attribute ``conf_specs`` (key → Spec); the harness checks them before any work
-    (:mod:`topobench.harness.validate`) and ``bench run --show-config`` prints them."""
+    """A config key's declared type and range: ``lo``/``hi`` bounds (``None``: unbounded), open or closed, or
+    ``choices``; floats must be finite. Plugins declare theirs as ``conf_specs`` (key → Spec), which the
+    harness checks before any work (:mod:`topobench.harness.validate`) and ``--show-config`` prints."""
 
     type: type
     lo: float | None = None
@@ -129,12 +126,9 @@ class Progress(Protocol):
 
 
 class ArtifactStore:
-    """Where a plugin keeps what it generates itself and reuses (a synthetic world): one directory per
-    ``kind`` under the cache root, and the content check of the files there.
-
-    The harness hands its cache (a subclass, :class:`topobench.harness.cache.Cache`) in the
-    :class:`PluginContext`, so ``--cache-dir`` applies; this base is the default cache directory. Generated
-    inputs are not cached results: ``--no-cache`` and ``--overwrite`` do not apply to them."""
+    """Where a plugin keeps what it generates and reuses (a synthetic world): a directory per ``kind`` under the
+    cache root, and the content check of its files. A run hands its cache (:class:`topobench.harness.cache.Cache`,
+    a subclass; ``--cache-dir``); generated inputs ignore ``--no-cache`` and ``--overwrite``."""
 
     def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
         self.root = Path(root) if root is not None else default_cache_dir()
@@ -144,8 +138,8 @@ class ArtifactStore:
         return self.root / kind
 
     def verified_hashes(self, directory: Path, files: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
-        """(sha256 of each file of ``directory`` now, the hashes recorded by the previous check): cheap after
-        the first time (:mod:`topobench.harness.integrity`); an unreadable file raises :class:`OSError`."""
+        """(each file's sha256 now, those of the previous check) (:mod:`topobench.harness.integrity`); OSError
+        if a file is unreadable."""
         from topobench.harness.integrity import verified_hashes
 
         return verified_hashes(directory, files)
