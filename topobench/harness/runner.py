@@ -34,7 +34,6 @@ __all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descr
            "bind_dataset"]
 
 
-
 @dataclass
 class RunSpec:
     """A fully specified run. ``seed`` is None for deterministic methods, ``ff3d`` None when unused."""
