@@ -205,9 +205,10 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
     from topobench.harness.progress import set_current
     from topobench.harness.registry import get_registry
     from topobench.harness.results import find_existing, iter_results
-    from topobench.harness.runner import Resolved, RunSpec, execute_run, planned_run
+    from topobench.harness.runner import Resolved, RunSpec, bind_dataset, execute_run, planned_run
     from topobench.harness.scheduler import parse_gpus
     from topobench.harness.scheduler import run_grid as run_local
+    from topobench.harness.specs import PluginContext
 
     registry = get_registry()
     report = GridReport(opts)
@@ -235,11 +236,14 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
             check("ff3d", RunSpec.probe(methods[0], descs[0], f, datasets[0], sets))
     set_current(progress)  # a world generated on first use reports here (bars on a terminal; quiet)
     datasets_cache: dict = {}
+    cache = Cache(Path(opts.cache_dir) if opts.cache_dir else None, enabled=not opts.no_cache,
+                  overwrite=opts.overwrite)
 
     def queries_of(name: str) -> list[str]:
         if name not in datasets_cache:  # once per dataset (each creation verifies the dataset's files)
             res = Resolved(RunSpec.probe(methods[0], descs[0], ff3ds[0], name, sets), registry)
-            datasets_cache[name] = res.entries["dataset"].create(**res.overrides["dataset"])
+            datasets_cache[name] = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]),
+                                                PluginContext(progress, cache))
         return [q.name for q in datasets_cache[name].query_sequences()]
 
     for name in datasets:
@@ -255,8 +259,6 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
                 seen.add(key)
                 specs.append(spec)
     out = Path(opts.out)
-    cache = Cache(Path(opts.cache_dir) if opts.cache_dir else None, enabled=not opts.no_cache,
-                  overwrite=opts.overwrite)
     workers = len(gpus) if gpus else parse_workers(opts.workers)
     progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root}; "
                   f"{'GPUs ' + ','.join(gpus) if gpus else str(workers) + ' worker(s)'})")

@@ -7,12 +7,14 @@ and typed on purpose; ``topobench.testing`` has a conformance helper to check an
 from __future__ import annotations
 
 import abc
+import hashlib
 import json
+import math
 import os
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +34,13 @@ __all__ = [
     "MethodContext",
     "load_image",
     "directory_size",
+    "Spec",
+    "Progress",
+    "ArtifactStore",
+    "PluginContext",
+    "default_context",
+    "key_of",
+    "default_cache_dir",
 ]
 
 
@@ -43,6 +52,120 @@ def load_image(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     if img is None:
         raise FileNotFoundError(f"cannot read image {path}")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+# ---------------------------------------------------------------------------------- what plugins are handed
+def key_of(*parts: Any) -> str:
+    """Content key (sha256 hex) of JSON-serialisable parts: every cache key and the world fingerprint."""
+    blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def default_cache_dir() -> Path:
+    """The unconfigured cache root: ``$TOPOBENCH_CACHE``, else ``${XDG_CACHE_HOME:-~/.cache}/topobench``."""
+    env = os.environ.get("TOPOBENCH_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "topobench"
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A config key's declared type and range: ``lo``/``hi`` bounds (``None``: unbounded), open or closed, or
+    ``choices``; floats must be finite. Plugins declare theirs as ``conf_specs`` (key → Spec), which the
+    harness checks before any work (:mod:`topobench.harness.validate`) and ``--show-config`` prints."""
+
+    type: type
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] | None = None
+
+    def allowed(self) -> str:
+        """The allowed values in words, e.g. ``a float in [0, 1]``, ``an integer ≥ 1``."""
+        if self.choices is not None:
+            return "one of " + ", ".join(self.choices)
+        kind = {int: "an integer", float: "a finite number", bool: "true or false", str: "a string"}.get(
+            self.type, self.type.__name__)
+        if self.lo is not None and self.hi is not None:
+            return f"{kind} in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        if self.lo is not None:
+            return f"{kind} {'>' if self.lo_open else '≥'} {self.lo:g}"
+        if self.hi is not None:
+            return f"{kind} {'<' if self.hi_open else '≤'} {self.hi:g}"
+        return kind
+
+    def ok(self, value: Any) -> bool:
+        if self.choices is not None:
+            return value in self.choices
+        if self.type is bool:
+            return isinstance(value, bool)
+        if self.type in (int, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                return False
+            if self.type is int and not float(value).is_integer():
+                return False
+            v = float(value)
+            if not math.isfinite(v):
+                return False
+            if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
+                return False
+            if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
+                return False
+            return True
+        return isinstance(value, self.type)
+
+
+class Progress(Protocol):
+    """Where a plugin reports a counted stage: ``progress(label, done, total)`` (bars on a terminal, plain
+    lines in a log; ``--quiet`` silences it)."""
+
+    def __call__(self, label: str, done: int, total: int) -> None: ...
+
+
+class ArtifactStore:
+    """Where a plugin keeps what it generates and reuses (a synthetic world): a directory per ``kind`` under the
+    cache root, and the content check of its files. A run hands its cache (:class:`topobench.harness.cache.Cache`,
+    a subclass; ``--cache-dir``); generated inputs ignore ``--no-cache`` and ``--overwrite``."""
+
+    def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
+        self.root = Path(root) if root is not None else default_cache_dir()
+
+    def directory(self, kind: str) -> Path:
+        """The directory of the entries of ``kind`` (not created)."""
+        return self.root / kind
+
+    def verified_hashes(self, directory: Path, files: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
+        """(each file's sha256 now, those of the previous check) (:mod:`topobench.harness.integrity`); OSError
+        if a file is unreadable."""
+        from topobench.harness.integrity import verified_hashes
+
+        return verified_hashes(directory, files)
+
+    def forget(self, directory: Path) -> None:
+        """Drop what the checks remember of ``directory`` (it was removed or replaced)."""
+        from topobench.harness.integrity import forget
+
+        forget(directory)
+
+
+@dataclass(frozen=True)
+class PluginContext:
+    """What the harness hands a plugin besides its configuration (:meth:`Dataset.bind`): where to report
+    progress and where to keep and verify what it generates. Plugins import nothing else of the harness."""
+
+    progress: Progress | None = None
+    store: ArtifactStore = field(default_factory=ArtifactStore)
+
+
+def default_context() -> PluginContext:
+    """The context of a plugin used outside a run (a script, ``bench world preview``): the process's progress
+    printer on stderr and the default cache directory."""
+    from topobench.harness.progress import current
+
+    return PluginContext(current(), ArtifactStore())
 
 
 # ----------------------------------------------------------------------------------------------- descriptors
@@ -135,6 +258,10 @@ class Sequence:
     #: How ``Frame.load_image`` turns the files into pixels when that is not a plain decode (e.g. RobotCar's
     #: Bayer demosaicing and undistortion LUT); part of every cache key of the images.
     image_transform: str = ""
+    #: What an adapter knows of the traversal beyond the contract, by name (e.g. COLD's per-frame place
+    #: ``labels``, 4Seasons' nanosecond ``frame_ids``, RobotCar's microsecond ``timestamps_us``); no cache key
+    #: and no result reads it.
+    extras: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -154,6 +281,14 @@ class Dataset(abc.ABC):
     motion_noise: tuple[float, float, float] = (0.025, 0.010, 0.015)
     #: Evaluate every k-th query frame, composing the odometry of the skipped ones (RobotCar: 10).
     query_stride: int = 1
+    #: The harness's services for this dataset (set by :meth:`bind`; ``None``: :func:`default_context`).
+    context: PluginContext | None = None
+
+    def bind(self, context: PluginContext) -> Dataset:
+        """Receive the harness's progress and artifact store before any sequence is read (the harness binds
+        every dataset it creates for a run); returns the dataset."""
+        self.context = context
+        return self
 
     @abc.abstractmethod
     def map_sequences(self) -> list[Sequence]:

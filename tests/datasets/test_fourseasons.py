@@ -1,10 +1,10 @@
-"""The 4Seasons adapter on fixtures in its exact native format (tests/dataset_fixtures.py)."""
+"""The 4Seasons adapter on fixtures in its exact native format (tests/datasets/fixtures.py)."""
 
 import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.dataset_fixtures import assert_odometry_composes_to_ground_truth, write_4seasons
+from tests.datasets.fixtures import assert_odometry_composes_to_ground_truth, write_4seasons
 from topobench.datasets.fourseasons import FourSeasonsDataset, read_gnss_poses, read_transformations
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
@@ -24,7 +24,7 @@ def test_keyframe_ground_truth_in_enu_with_integer_ns_ids(fs):
     ds = _ds(root)
     (m,), (q,) = ds.map_sequences(), ds.query_sequences()
     ids, poses = truth["2020-03-26_13-32-55"]
-    assert m.frame_ids == ids and all(isinstance(i, int) and len(str(i)) == 19 for i in m.frame_ids)
+    assert m.extras["frame_ids"] == ids and all(isinstance(i, int) and len(str(i)) == 19 for i in m.extras["frame_ids"])
     assert len(m) == 5  # 9 frames, every 2nd a keyframe: GT only where GNSSPoses has a row
     np.testing.assert_allclose(m.poses[:, :2], poses[:, :2], atol=1e-6)
     np.testing.assert_allclose(se2.wrap(m.poses[:, 2] - poses[:, 2]), 0, atol=1e-6)
@@ -116,7 +116,7 @@ def test_bench_datasets_check_4seasons(fs):
 # ------------------------------------------------------------------ the authors' scale order and accuracy filter
 def _with_lever(root, date, lever):
     """Give ``date``'s transform_S_AS a translation ``lever`` (its rotation unchanged)."""
-    from tests.dataset_fixtures import TRANSFORMATIONS
+    from tests.datasets.fixtures import TRANSFORMATIONS
 
     path = root / f"recording_{date}" / "Transformations.txt"
     old = "0.000000,0.000000,0.000000,0.000590,-0.005845,0.005162,0.999969"
@@ -128,7 +128,7 @@ def test_scale_is_applied_after_T_S_AS_as_libartipy(fs):
     """With a lever L in T_S_AS, libartipy's ``inv(T_w_gpsw) · diag(s) · T_S_AS`` puts every keyframe at
     p_S = s·(R t + L) = (the lever-free point) + s·L, so the ENU position moves by R(T_w_gpsw)ᵀ (s·L); the README's
     ``T_S_AS · (s·t)`` would move it by R(T_w_gpsw)ᵀ L (here s = 0.8: 20 % of the lever apart)."""
-    from tests.dataset_fixtures import TRANSFORMATIONS, _parse_T
+    from tests.datasets.fixtures import TRANSFORMATIONS, _parse_T
 
     root, truth = fs
     date = "2020-03-26_13-32-55"
@@ -170,7 +170,7 @@ def test_gnss_accuracy_max_keeps_keyframes_within_the_bound(fs, capsys):
     (root / f"recording_{date}" / "keyframe_accuracy.txt").write_text("\n".join(rows) + "\n")
     ds = FourSeasonsDataset(data_root=str(root), map_recordings="1", query_recordings="1", gnss_accuracy_max=0.05)
     (m,) = ds.map_sequences()
-    assert m.frame_ids == [ids[0], ids[2], ids[4]]
+    assert m.extras["frame_ids"] == [ids[0], ids[2], ids[4]]
     assert "skipped 2 keyframes over gnss_accuracy_max 0.05 m" in capsys.readouterr().err
     assert ds.fingerprint["gnss_accuracy_max"] == 0.05
     assert "gnss_accuracy_max" not in _ds(root).fingerprint          # default off: every keyframe, as before

@@ -1,10 +1,10 @@
-"""The COLD-Freiburg adapter on fixtures in its exact native format (tests/dataset_fixtures.py)."""
+"""The COLD-Freiburg adapter on fixtures in its exact native format (tests/datasets/fixtures.py)."""
 
 import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.dataset_fixtures import assert_odometry_composes_to_ground_truth, write_cold, write_cold_sequence
+from tests.datasets.fixtures import assert_odometry_composes_to_ground_truth, write_cold, write_cold_sequence
 from topobench.datasets.cold import ColdDataset, parse_image_name
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
@@ -41,7 +41,7 @@ def test_frames_poses_timestamps_and_yaw_convention(cold):
     d = np.diff(m.poses[:, :2], axis=0)
     motion = np.arctan2(d[:, 1], d[:, 0])
     assert np.abs(se2.wrap(motion - m.poses[:-1, 2])).max() < 0.05
-    assert m.labels == ["CR-A"] * 12
+    assert m.extras["labels"] == ["CR-A"] * 12
     assert m.intrinsics[0, 0] == pytest.approx(320 / np.tan(np.radians(68.9) / 2))
     assert m.frames[0].image_path.name.startswith("t1152886489.631946_")  # keys are the original names
     assert m.frames[0].load_image().shape == (48, 64, 3)
