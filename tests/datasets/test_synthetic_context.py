@@ -27,7 +27,7 @@ def test_a_bound_world_is_generated_into_the_store_reporting_progress_once(tmp_p
 def test_cache_dir_applies_to_worlds_and_keeps_their_key(tmp_path, monkeypatch):
     """``bench run --cache-dir C`` puts the world under C/worlds (it followed only $TOPOBENCH_CACHE before);
     the world's directory name — its key — is the same either way."""
-    from topobench.harness.cli import main
+    from topobench.cli import main
 
     seen: list[Path] = []
 
