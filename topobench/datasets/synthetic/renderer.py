@@ -76,6 +76,31 @@ def _hash2(ix: NDArray[np.int64], iy: NDArray[np.int64]) -> NDArray[np.int64]:
     return (h ^ (h >> 13)) & 0x7FFFFFFF
 
 
+def _read_correctly(world: World, px: NDArray[np.float64], seg: NDArray[np.int64], p0: NDArray[np.float64],
+                    p1: NDArray[np.float64], origin: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Atlas columns ``px`` with every panel mirrored in place where its wall is seen from its left.
+
+    The atlas runs along a segment from ``p0`` to ``p1``. A viewer on the right of that direction
+    (``(p1 − p0) × (o − p0) < 0``) sees ``p0`` on the left of the image, so the texture reads left to right;
+    from the other side it would read as its mirror image. There each panel's columns ``[a, b)`` are mirrored,
+    texel centre ``j ↦ a + b − 1 − j``: the text reads correctly and every panel keeps its place on the wall
+    (the aliasing stretches stay twins).
+    """
+    bounds = world.panel_columns
+    if not len(bounds):
+        return px
+    e = p1 - p0
+    w = origin[None, :] - p0
+    seen_from_left = (e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0]) > 0
+    flip = seen_from_left[seg]
+    if not flip.any():
+        return px
+    k = np.clip(np.searchsorted(bounds[:, 0], px[flip] + 0.5, side="right") - 1, 0, len(bounds) - 1)
+    out = px.copy()
+    out[flip] = bounds[k, 0] + bounds[k, 1] - 1.0 - px[flip]
+    return out
+
+
 def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam: Camera = Camera(),
            rng: np.random.Generator | None = None) -> NDArray[np.uint8]:
     """Render the RGB image seen from SE(2) ``pose`` (x, y, yaw) under ``condition``."""
@@ -122,6 +147,7 @@ def render(world: World, pose: NDArray[np.float64], condition: str = "base", cam
         seg = seg_idx[uu]
         depth = t[uu]
         px = u0s[seg] + along[uu] * d
+        px = _read_correctly(world, px, seg, seg_p0, seg_p1, origin)
         py = (heights[seg] - hgt[vv, uu]) * d
         # footprint in texels: depth/fx metres per pixel, stretched by the incidence angle
         e = (seg_p1 - seg_p0)[seg]

@@ -52,6 +52,9 @@ class World:
     aliasing: list[dict] = field(default_factory=list)
     lamps: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
     sun_patches: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4)))
+    #: atlas columns ``[a, b)`` of every panel (level 0), in atlas order: the renderer mirrors a panel in place
+    #: when its wall is seen from the side on which the atlas runs right to left, so that text reads correctly
+    panel_columns: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
     def segment_arrays(self) -> tuple[NDArray[np.float64], ...]:
         p0 = np.array([s.p0 for s in self.segments])
@@ -291,9 +294,11 @@ def build_world(params: dict, seed: int) -> World:
         variants["blinds"][pid] = (_panel(np.random.default_rng(pseed + 1), tex_h, wpx, kind, d)
                                    if repaint[pid] else variants["base"][pid])
     atlases = {}
+    bounds: list[tuple[int, int]] = []
     for var, panels in variants.items():
         cols = []
         u = 0
+        bounds = []
         for seg in segments:
             seg.u0 = u
             for (s, e, pid) in seg.panels:
@@ -302,6 +307,7 @@ def build_world(params: dict, seed: int) -> World:
                 tex = cv2.resize(tex, (max(want, 1), tex_h), interpolation=cv2.INTER_AREA) if tex.shape[1] != want \
                     else tex
                 cols.append(tex)
+                bounds.append((u, u + tex.shape[1]))
                 u += tex.shape[1]
             pad = np.full((tex_h, 8, 3), 90, np.uint8)
             cols.append(pad)
@@ -322,7 +328,7 @@ def build_world(params: dict, seed: int) -> World:
     return World(kind, segments, d, atlases, pyramids, float(params["floor_tile"]), float(params["floor_period"]),
                  floor_colors,
                  bool(params["ceiling"]), float(params["cam_height"]), [path], aliasing, lamps,
-                 np.array(sun).reshape(-1, 4))
+                 np.array(sun).reshape(-1, 4), np.array(bounds, np.int64).reshape(-1, 2))
 
 
 def _resample(path: NDArray[np.float64], step: float) -> NDArray[np.float64]:
