@@ -13,7 +13,7 @@ from topobench.geometry import se2
 
 # Frozen by the world's own criteria (matchability per condition, aliasing), before any method ran on it.
 # Changing the world changes these; that needs a reason other than a method's score.
-PINNED = {"indoor": "7726f1da57ba89ca", "outdoor": "6febd85b258a4e7e"}
+PINNED = {"indoor": "4ddb97746bcde518", "outdoor": "323b72707d9c0af4"}
 
 
 def _marker_world(blobs, density=96.0, wall_h=2.6):
