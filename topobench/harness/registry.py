@@ -75,10 +75,16 @@ class Entry:
         return self.load()(**conf)
 
     def status_text(self) -> str:
-        """"ready", or what is missing (for example "needs weights: <file>")."""
-        if self.status is None:
+        """"ready", or what is missing (for example "needs weights: <file>"). An entry without its own probe
+        that registered weight files is "ready" when its first file is found (``weights`` in its config, or
+        where :class:`~topobench.plugins.weights.WeightSpec` looks)."""
+        if self.status is None and not self.weights:
             return "ready"
         try:
+            if self.status is None:
+                from topobench.plugins.weights import weights_status
+
+                return weights_status(self.weights[0])(self.default_conf())
             return self.status(self.default_conf())
         except Exception as exc:  # a status probe must never break `bench plugins`
             return f"error: {exc}"
