@@ -18,11 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+from topobench.harness.plan import costliest_first, finished_runs, shared_stage_specs, stale_runs  # noqa: F401
 from topobench.harness.progress import ProgressPrinter
 from topobench.harness.runner import RunSpec
 from topobench.harness.specs import PluginContext
 
-__all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs", "costliest_first"]
+__all__ = ["GridReport", "run_grid", "parse_gpus", "log_name", "shared_stage_specs", "costliest_first", "finished_runs",
+           "stale_runs"]
 
 
 @dataclass
@@ -143,85 +145,6 @@ def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, l
 def log_name(spec: RunSpec) -> str:
     """The file name (without suffix) of a run's log in ``<out>/.logs/``."""
     return spec.label().replace(" / ", "_").replace(" ", "-").replace(":", "-")
-
-
-def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Callable[[str], None] = print
-                  ) -> tuple[list[Any], list[int]]:
-    """Resume: the stored results of the runs already finished in ``out_dir`` (same config hash) and the
-    indices of the runs still to do; with ``rerun`` nothing counts as finished."""
-    from topobench.harness.results import find_existing, read_result
-    from topobench.harness.runner import planned_run
-
-    done, todo = [], []
-    for i, s in enumerate(specs):
-        existing = None if rerun else find_existing(out_dir, planned_run(s))
-        if existing is not None:
-            done.append(read_result(existing))
-        else:
-            todo.append(i)
-    if done:
-        line(f"  {len(done)} run(s) already finished in {out_dir} (resume; --rerun forces)")
-        stale = stale_runs(done)
-        if stale:
-            line(f"  warning: {len(stale)} of them were produced by other topobench code than this "
-                 f"({', '.join(sorted(stale)[:3])}{', …' if len(stale) > 3 else ''}): the run id hashes the "
-                 "configuration, not the code, so their results may differ from what this code computes "
-                 "(--rerun recomputes them)")
-    return done, todo
-
-
-def stale_runs(results: Sequence[Any]) -> dict[str, str]:
-    """Run ids of stored results whose provenance records another topobench source than the running one
-    (:func:`~topobench.harness.integrity.code_sha256`; results from before it was recorded count as other
-    code), with the git commit they came from."""
-    from topobench.harness.integrity import code_sha256
-
-    here = code_sha256()
-    out = {}
-    for r in results:
-        prov = getattr(r, "provenance", None) or {}
-        if prov.get("code_sha256") != here:
-            out[r.run_id] = str(prov.get("git_sha") or "unknown commit")[:12]
-    return out
-
-
-def shared_stage_specs(specs: Sequence[RunSpec], datasets: dict[str, Any] | None = None
-                       ) -> tuple[list[RunSpec], list[tuple[RunSpec, str]], list[RunSpec]]:
-    """The shared stages of a grid: one spec per descriptor state to fit (descriptor, dataset, config), one
-    (spec, sequence) per descriptor table to compute, one spec per deployable map (method, descriptor, FF3D,
-    dataset, config). ``datasets`` maps dataset names to created datasets (for their sequence names)."""
-    groups: dict[tuple, RunSpec] = {}
-    maps: dict[tuple, RunSpec] = {}
-    queried: dict[tuple, set[str]] = {}
-    for s in specs:
-        conf = tuple(sorted(s.sets.items()))
-        groups.setdefault((s.descriptor, s.dataset, conf), s)
-        queried.setdefault((s.descriptor, s.dataset, conf), set()).add(s.query)
-        maps.setdefault((s.method, s.descriptor, s.ff3d, s.dataset, conf), s)
-    seqs = []
-    for g, s in groups.items():
-        ds = (datasets or {}).get(s.dataset)
-        # the map sequences and the queries the grid runs (``--query night`` computes no sunny descriptors)
-        names = ([q.name for q in ds.map_sequences()] + [q.name for q in ds.query_sequences() if q.name in queried[g]]
-                 if ds is not None else [])
-        seqs += [(s, name) for name in names]
-    return list(groups.values()), seqs, list(maps.values())
-
-
-def costliest_first(specs: Sequence[RunSpec], todo: Sequence[int]) -> list[int]:
-    """``todo`` ordered by the methods' ``cost_hint``, costliest first (stable: ties keep the grid's order);
-    a method that cannot be loaded keeps hint 1 (its run reports the error)."""
-    from topobench.harness.registry import get_registry
-
-    reg, hint = get_registry(), {}
-    for i in todo:
-        name = specs[i].method
-        if name not in hint:
-            try:
-                hint[name] = float(getattr(reg.get("method", name).load(), "cost_hint", 1.0))
-            except Exception:  # noqa: BLE001 - scheduling must not fail on a broken plugin
-                hint[name] = 1.0
-    return sorted(todo, key=lambda i: -hint[specs[i].method])
 
 
 def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
