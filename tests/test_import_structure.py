@@ -31,7 +31,7 @@ KNOWN: dict[tuple[str, str], str] = {}
 
 FROM_SHARED = ("topobench.leaderboard", "topobench.localization")
 PLUGINS = ("topobench.plugins", "topobench.datasets")
-CLI = ("topobench.cli", "topobench.cli")
+CLI = ("topobench.cli",)
 #: what a plugin may import from the harness
 PLUGIN_API = ("topobench.harness.specs", "topobench.harness.errors", "topobench.harness.hookspecs")
 
