@@ -4,27 +4,20 @@ from __future__ import annotations
 
 import argparse
 
-from topobench.cli._common import (
-    DEFAULT_DATASET,
-    DEFAULT_DESCRIPTOR,
-    DEFAULT_FF3D,
-    Subparsers,
-    add_grid_flags,
-    to_stderr,
-)
+from topobench.cli import _common as C
 
 
-def add_parser(sub: Subparsers) -> None:
+def add_parser(sub: C.Subparsers) -> None:
     al = sub.add_parser("aliasing", help="the perceptual-aliasing case study (episodes from VPR + ground truth)",
                         description="Find perceptual-aliasing episodes without running any localization method "
                         "(frames with a map image within tolerance of the true pose but none among the K globally "
                         "retrieved), then run ours and vpr-ff3d on the whole query and compare them over the "
                         "episode window (paper sec:experiments:pa). On COLD use --dataset cold-aliasing "
                         "--query seq2_cloudy1 (map Seq2 cloudy2).")
-    al.add_argument("--dataset", default=DEFAULT_DATASET)
+    al.add_argument("--dataset", default=C.DEFAULT_DATASET)
     al.add_argument("--query", required=True, help="the query sequence to analyse")
-    al.add_argument("--descriptor", default=DEFAULT_DESCRIPTOR)
-    al.add_argument("--ff3d", default=DEFAULT_FF3D)
+    al.add_argument("--descriptor", default=C.DEFAULT_DESCRIPTOR)
+    al.add_argument("--ff3d", default=C.DEFAULT_FF3D)
     al.add_argument("--seeds", default="0,1,2", help="seeds of ours (default 0,1,2)")
     al.add_argument("--k", type=int, help="retrieved references (default: the config's references.k, 9)")
     al.add_argument("--min-length", type=int, default=3, help="shortest episode in frames (default 3)")
@@ -33,7 +26,7 @@ def add_parser(sub: Subparsers) -> None:
     al.add_argument("--min-distance", type=float, default=0.0,
                     help="stricter: every retrieved image also ≥ this many metres from the true pose (default 0: off)")
     al.add_argument("--episode", type=int, default=0, help="which episode to analyse, longest first (default 0)")
-    add_grid_flags(al, "output directory (default results/aliasing-<dataset>-<query>)", quiet=True)
+    C.add_grid_flags(al, "output directory (default results/aliasing-<dataset>-<query>)", quiet=True)
     al.set_defaults(func=cmd_aliasing)
 
 
@@ -46,7 +39,7 @@ def cmd_aliasing(args: argparse.Namespace) -> int:
     grid = GridOptions.of(args, dataset=args.dataset, query=args.query, out="results")
     res = study(args.dataset, args.query, k=args.k, min_length=args.min_length, max_gap=args.max_gap,
                 context=args.context, min_distance=args.min_distance, episode=args.episode, out=args.out,
-                options=grid, line=to_stderr)
+                options=grid, line=C.to_stderr)
     print(res.text)
     if not res.episodes:
         print(f"no aliasing episode on this query: nothing to compare (wrote {res.path})")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from topobench.harness.errors import UserError
+from topobench.plugins.catalogs import Catalog
 from topobench.plugins.descriptors.anyloc import AnyLoc
 from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.boq import BoQ
@@ -27,22 +27,19 @@ __all__ = ["FAMILIES", "PRESETS", "family_of", "create", "build_preset"]
 #: the families, in the order ``bench plugins`` and ``bench weights`` list their presets
 FAMILIES: tuple[type[OfficialDescriptor], ...] = (CosPlace, EigenPlaces, MixVPR, NetVLAD, BoQ, ImRet, Salad, MegaLoc,
                                                   CricaVPR, AnyLoc, BoQDinov2)
+_CATALOG = Catalog(FAMILIES, "descriptor")
 #: every official preset by name
-PRESETS: dict[str, Preset] = {name: p for fam in FAMILIES for name, p in fam.presets.items()}
-_CLASS_OF: dict[str, type[OfficialDescriptor]] = {name: fam for fam in FAMILIES for name in fam.presets}
+PRESETS: dict[str, Preset] = _CATALOG.presets
 
 
 def family_of(preset: str) -> type[OfficialDescriptor]:
     """The descriptor class that builds ``preset``."""
-    try:
-        return _CLASS_OF[preset]
-    except KeyError:
-        raise UserError(f"unknown descriptor preset {preset!r}; presets: {', '.join(PRESETS)}") from None
+    return _CATALOG.family_of(preset)
 
 
 def create(preset: str, **conf: Any) -> OfficialDescriptor:
     """The descriptor of ``preset`` with configuration ``conf`` (the keys of ``OfficialDescriptor.default_conf``)."""
-    return family_of(preset)(preset, **conf)
+    return _CATALOG.create(preset, **conf)
 
 
 def build_preset(name: str):

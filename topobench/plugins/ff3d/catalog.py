@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from topobench.harness.errors import UserError
+from topobench.plugins.catalogs import Catalog
 from topobench.plugins.ff3d.base import HubFF3D
 from topobench.plugins.ff3d.common import FF3DPreset
 from topobench.plugins.ff3d.da3 import DA3
@@ -26,21 +26,18 @@ HUB_FAMILIES: tuple[type[HubFF3D], ...] = (VGGTAdapter, Pi3Adapter, MapAnythingA
                                            ZipMapAdapter)
 #: every learned family (DA3 first, as registered)
 FAMILIES: tuple[type[Any], ...] = (DA3, *HUB_FAMILIES)
+_CATALOG = Catalog(FAMILIES, "FF3D")
 #: every learned FF3D preset by name
-PRESETS: dict[str, FF3DPreset] = {name: p for fam in FAMILIES for name, p in fam.presets.items()}
+PRESETS: dict[str, FF3DPreset] = _CATALOG.presets
 #: the GitHub-installed families' presets
 HUB_PRESETS: dict[str, FF3DPreset] = {name: p for fam in HUB_FAMILIES for name, p in fam.presets.items()}
-_CLASS_OF: dict[str, type[Any]] = {name: fam for fam in FAMILIES for name in fam.presets}
 
 
 def family_of(preset: str) -> type[Any]:
     """The adapter class that builds ``preset``."""
-    try:
-        return _CLASS_OF[preset]
-    except KeyError:
-        raise UserError(f"unknown FF3D preset {preset!r}; presets: {', '.join(PRESETS)}") from None
+    return _CATALOG.family_of(preset)
 
 
 def create(preset: str, **conf: Any) -> Any:
     """The FF3D model of ``preset`` with configuration ``conf`` (the keys of its class's ``default_conf``)."""
-    return family_of(preset)(preset, **conf)
+    return _CATALOG.create(preset, **conf)
