@@ -8,7 +8,7 @@ import pytest
 
 import topobench
 from tests.conftest import ROOT
-from tests.test_reports import _errors, _write
+from tests.leaderboard.test_reports import _errors, _write
 from topobench.harness.errors import UserError
 from topobench.harness.results import iter_results
 

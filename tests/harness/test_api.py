@@ -8,7 +8,7 @@ import io
 import pytest
 
 import topobench
-from tests.test_leaderboard import _write
+from tests.leaderboard.test_leaderboard import _write
 from topobench.harness import outputs
 from topobench.harness.api import GridOptions, GridReport
 from topobench.harness.errors import UserError

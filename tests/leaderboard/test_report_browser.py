@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.test_reports import _errors, _write
+from tests.leaderboard.test_reports import _errors, _write
 
 BROWSER = next((b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None)
 pytestmark = pytest.mark.skipif(BROWSER is None, reason="no headless Chromium here (Debian: apt-get install "

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_bench
-from tests.test_plugins import _write_dist
+from tests.harness.test_plugins import _write_dist
 from topobench.harness.cache import Cache
 from topobench.harness.results import iter_results
 
