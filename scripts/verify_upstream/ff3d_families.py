@@ -121,6 +121,53 @@ def make(preset: str, **conf):
     return create(preset, device="cpu", random_init=True, min_views=2, **conf)
 
 
+# ----------------------------------------------------------------------------------------- small networks
+# The conventions under test (input pixels, output keys, pose decode, c2w/w2c, anchoring) do not depend on the
+# network's depth, and VGGT-1B's forward took 28 min on this CPU. Where the package's constructor has no size
+# argument, the built network is shortened in place: its block lists are cut (the same classes, fewer
+# repetitions) and the adapter's cached network is replaced by it. Dense heads that read fixed intermediate
+# layers (VGGT's and ZipMap's DPT heads read blocks 4, 11, 17, 23) are switched off by the constructor's own
+# flags: the camera head, the one the adapter reads, takes the last block only.
+def _cut(blocks, n: int) -> None:
+    """Keep the first ``n`` blocks of a ModuleList (inside a DINOv2 BlockChunk where the list is chunked)."""
+    import torch
+
+    if len(blocks) == 1 and isinstance(blocks[0], torch.nn.ModuleList):
+        blocks = blocks[0]
+    del blocks[n:]
+
+
+def shrink_pi3(model) -> None:
+    """π³ / π³-X: DINOv2 ViT-L encoder 24 → 2 blocks, alternating decoder 36 → 4 (frame/global pairs; decode
+    concatenates its last two outputs), each head decoder (point, conf, camera, π³-X's metric) 5 → 1."""
+    _cut(model.encoder.blocks, 2)
+    del model.decoder[4:]
+    for name, sub in model.named_children():
+        if name.endswith("_decoder") and hasattr(sub, "blocks"):
+            del sub.blocks[1:]
+
+
+def shrink_vggt(model) -> None:
+    """VGGT / ZipMap aggregator: DINOv2 patch embed 24 → 2 blocks, frame/global attention 24 → 5 pairs (the
+    aggregator keeps block 4's output, the first of the DPT layers, which the camera head reads as the last)."""
+    agg = model.aggregator
+    if hasattr(agg.patch_embed, "blocks"):
+        _cut(agg.patch_embed.blocks, 2)
+    del agg.frame_blocks[5:]
+    del agg.global_blocks[5:]
+    agg.depth, agg.aa_block_num = 5, 5 // agg.aa_block_size
+
+
+def small(preset: str, **conf):
+    """Our adapter with a shortened random network (see above)."""
+    ad = make(preset, **conf)
+    model = ad.model()
+    {"pi3": shrink_pi3, "pi3x": shrink_pi3, "vggt": shrink_vggt, "zipmap": shrink_vggt,
+     "zipmap-ref": shrink_vggt}[preset](model)
+    ad._model = model
+    return ad
+
+
 def pixels(a, b) -> float:
     """Largest absolute difference in grey levels (0–255) of two [0, 1] image tensors."""
     import torch
@@ -150,7 +197,7 @@ def check_vggt(preset: str, imgs) -> dict[str, Any]:
     from vggt.utils.load_fn import load_and_preprocess_images
     from vggt.utils.pose_enc import pose_encoding_to_extri_intri
 
-    ad = make(preset)
+    ad = small(preset, config=str(CONFIGS / "vggt_small.json"))
     rec = Recorder(ad.model())
     t0 = time.time()
     out = ad.infer(imgs)
@@ -169,14 +216,16 @@ def check_zipmap(preset: str, imgs) -> dict[str, Any]:
         from zipmap.utils.geometry import closed_form_inverse_se3
     except ImportError:
         from vggt.utils.geometry import closed_form_inverse_se3
-    ad = make(preset)
+    cfg = CONFIGS / ("zipmap_ref_small.json" if preset == "zipmap-ref" else "zipmap_small.json")
+    ad = small(preset, config=str(cfg))
+    aff = bool(ad.model().aggregator.affine_invariant)
     rec = Recorder(ad.model())
     t0 = time.time()
     out = ad.infer(imgs)
     dt = time.time() - t0
     rec.close()
-    return _vggt_compare(ad, rec, out.poses, imgs, load_and_preprocess_images, pose_encoding_to_extri_intri,
-                         closed_form_inverse_se3, dt, torch)
+    return {**_vggt_compare(ad, rec, out.poses, imgs, load_and_preprocess_images, pose_encoding_to_extri_intri,
+                            closed_form_inverse_se3, dt, torch), "affine_invariant": aff}
 
 
 def check_pi3(preset: str, imgs) -> dict[str, Any]:
@@ -184,7 +233,7 @@ def check_pi3(preset: str, imgs) -> dict[str, Any]:
     ``camera_poses`` c2w, re-anchored on view 0 (π³ has no reference view)."""
     from pi3.utils.basic import load_images_as_tensor
 
-    ad = make(preset)
+    ad = small(preset)
     rec = Recorder(ad.model())
     t0 = time.time()
     out = ad.infer(imgs)
@@ -214,22 +263,24 @@ def check_mapanything(preset: str, imgs) -> dict[str, Any]:
     cfg = CONFIGS / "mapanything_small.json"
     ad = make(preset, config=str(cfg))
     model = ad.model()
-    rec = Recorder(model)
     got: list[Any] = []
+    calls: list[tuple[Any, Any]] = []
     infer = model.infer
 
-    def recording_infer(*a, **k):
+    def recording_infer(*a, **k):   # the views the adapter hands to infer, and what infer returns
+        calls.append((a, k))
         got.append(infer(*a, **k))
         return got[-1]
 
     model.infer = recording_infer
     t0 = time.time()
-    out = ad.infer(imgs)
+    try:
+        out = ad.infer(imgs)
+    finally:
+        del model.infer
     dt = time.time() - t0
-    rec.close()
-    del model.infer
-    args, kwargs, _ = rec.calls[-1]
-    views_ours = args[0] if args else next(iter(kwargs.values()))   # infer calls forward with a keyword
+    args, kwargs = calls[-1]
+    views_ours = args[0] if args else kwargs["views"]
     with tempfile.TemporaryDirectory() as tmp:
         views_up = load_images(write_pngs(imgs, Path(tmp)))
     diff = max(pixels(a["img"], b["img"]) for a, b in zip(views_ours, views_up, strict=True))
