@@ -62,7 +62,7 @@ done < "$OUT/hub-plan.txt"
 # package's own loader and post-processing (random init, shortened networks, CPU); a family whose package is
 # absent is skipped with the reason (-rs lists them). MapAnything offline needs TORCH_HOME with
 # hub/facebookresearch_dinov2_main (README "Verified against upstream").
-timeout 1800 python -m pytest -q -m slow -rs -p no:cacheprovider tests/test_ff3d_upstream.py 2>&1 \
+FF3D_UPSTREAM_OUT="$OUT/ff3d-upstream" timeout 1800 python -m pytest -q -m slow -rs -p no:cacheprovider tests/test_ff3d_upstream.py 2>&1 \
   | tee "$OUT/ff3d-upstream-tests.txt"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "ff3d upstream tests: failed or timed out"; rc=1; }
 

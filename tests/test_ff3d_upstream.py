@@ -5,6 +5,7 @@ Random initialisation (networks shortened where the constructor has no size argu
 views; slow (minutes per family on a loaded 2-core machine)."""
 
 import importlib.util
+import json
 import os
 import sys
 from pathlib import Path
@@ -40,6 +41,10 @@ def test_adapter_reads_the_outputs_as_the_package_does(preset):
         pytest.skip(f"{preset}: upstream package not installed ({', '.join(miss)}); see README "
                     f"'Verified against upstream'")
     res = V.run(preset)
+    if os.environ.get("FF3D_UPSTREAM_OUT"):   # the figures for the README table (gpu_check.sh sets it)
+        out = Path(os.environ["FF3D_UPSTREAM_OUT"])
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{preset}.json").write_text(json.dumps(res, indent=1))
     assert res["status"] == "ok", res.get("trace", res["status"])
     if "max_pixel_diff" in res:   # the upstream loader's input, pixel for pixel
         assert res["max_pixel_diff"] <= 1.0, res

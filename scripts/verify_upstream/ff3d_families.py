@@ -89,8 +89,10 @@ def pose_gap(A: np.ndarray, B: np.ndarray) -> dict[str, float]:
     """Largest rotation angle [deg] and translation difference (relative to the largest translation) between
     two sets of c2w poses, and the same against the *inverted* convention (a w2c/c2w mix-up shows there)."""
     def gaps(X, Y):
-        dR = np.einsum("nji,njk->nik", X[:, :3, :3], Y[:, :3, :3])
-        ang = np.degrees(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        # ‖R₁ − R₂‖_F = 2√2 sin(θ/2): exact at small angles, where arccos((tr − 1)/2) of float32 rotations
+        # floors at ~0.03°
+        fro = np.linalg.norm(X[:, :3, :3] - Y[:, :3, :3], axis=(1, 2))
+        ang = np.degrees(2 * np.arcsin(np.clip(fro / (2 * np.sqrt(2)), 0, 1)))
         scale = max(np.abs(Y[:, :3, 3]).max(), 1e-9)
         return float(ang.max()), float(np.abs(X[:, :3, 3] - Y[:, :3, 3]).max() / scale)
 
