@@ -105,29 +105,39 @@ def demo_sequence(model, imgs, stop_after_init: bool = False):
     return o, scene, loss
 
 
-def random_weights(imgs) -> dict[str, Any]:
+def random_init(imgs) -> dict[str, Any]:
+    """The tiny random network's pairwise pointmaps and the MST initialisation (no optimisation step yet)."""
     import torch
 
-    ad = V.make("dust3r", config=str(V.CONFIGS / "dust3r_tiny.json"))
-    ours = ad.infer(imgs).poses
-    model = ad.model()
+    model = V.make("dust3r", config=str(V.CONFIGS / "dust3r_tiny.json")).model()
     o, scene, _ = demo_sequence(model, imgs, stop_after_init=True)
     p1, p2 = o["pred1"], o["pred2"]
     pts = torch.cat([p1["pts3d"], p2["pts3d_in_other_view"]])
-    init = {"pointmaps_finite": bool(torch.isfinite(pts).all()),
+    return {"pointmaps_finite": bool(torch.isfinite(pts).all()),
             "share_behind_camera": float((p1["pts3d"][..., 2] <= 0).float().mean()),
             "median_abs_point": float(pts.abs().median()),
             "conf_range": [float(p1["conf"].min()), float(p1["conf"].max())],
             "init_focals": [float(f) for f in scene.get_focals().detach().ravel()],
-            "init_poses_finite": [bool(np.isfinite(P).all()) for P in scene.get_im_poses().detach().numpy()]}
-    _, scene, loss = demo_sequence(model, imgs)
+            "init_poses_finite": [bool(np.isfinite(P).all()) for P in scene.get_im_poses().detach().numpy()],
+            "init_loss": float(scene())}
+
+
+def random_full(imgs) -> dict[str, Any]:
+    """The same network through the 300 steps, by the package's demo sequence and by our adapter."""
+    from topobench.harness.specs import FF3DFailure
+
+    ad = V.make("dust3r", config=str(V.CONFIGS / "dust3r_tiny.json"))
+    _, scene, loss = demo_sequence(ad.model(), imgs)
     P = scene.get_im_poses().detach().numpy()
-    return {**init, "final_loss": float(loss) if loss is not None else None,
+    try:
+        ours: Any = ad.infer(imgs).poses
+        ours_ok = bool(np.allclose(ours, V.anchor(P), atol=1e-5))
+    except FF3DFailure as exc:
+        ours, ours_ok = f"FF3DFailure: {exc}", not np.isfinite(P[0]).all()   # refused exactly when upstream is NaN
+    return {"final_loss": float(loss) if loss is not None else None,
             "final_focals": [float(f) for f in scene.get_focals().detach().ravel()],
             "upstream_poses_finite": [bool(np.isfinite(p).all()) for p in P],
-            "ours_poses_finite": [bool(np.isfinite(p).all()) for p in ours],
-            "ours_equals_upstream_anchored": bool(np.allclose(np.nan_to_num(ours, nan=7.0),
-                                                              np.nan_to_num(V.anchor(P), nan=7.0), atol=1e-5))}
+            "ours": ours if isinstance(ours, str) else "poses", "ours_consistent_with_upstream": ours_ok}
 
 
 def valid_pointmaps(imgs) -> dict[str, Any]:
@@ -157,19 +167,17 @@ def valid_pointmaps(imgs) -> dict[str, Any]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default=None)
-    ap.add_argument("--only", choices=["random", "valid"], default=None)
+    ap.add_argument("--only", choices=["random_init", "valid_pointmaps", "random_full"], default=None)
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(2)
     imgs = V.views(N_VIEWS)
     out: dict[str, Any] = {}
-    if args.only in (None, "valid"):
-        out["valid_pointmaps"] = valid_pointmaps(imgs)
-        print("valid_pointmaps", json.dumps(out["valid_pointmaps"]), flush=True)
-    if args.only in (None, "random"):
-        out["random_weights"] = random_weights(imgs)
-        print("random_weights", json.dumps(out["random_weights"]), flush=True)
+    for key, fn in (("random_init", random_init), ("valid_pointmaps", valid_pointmaps), ("random_full", random_full)):
+        if args.only in (None, key):
+            out[key] = fn(imgs)
+            print(key, json.dumps(out[key]), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
     return 0
