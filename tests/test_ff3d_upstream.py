@@ -49,6 +49,10 @@ def test_adapter_reads_the_outputs_as_the_package_does(preset):
     if "max_pixel_diff" in res:   # the upstream loader's input, pixel for pixel
         assert res["max_pixel_diff"] <= 1.0, res
         assert res["input_shape_ours"] == res["input_shape_upstream"], res
+    if "random_refused_iff_upstream_nan" in res:   # DUSt3R: random weights are NaN upstream too; refused here
+        assert res["random_refused_iff_upstream_nan"], res
+        # on exact pointmaps both recover the rendering's poses (300 Adam steps leave ~0.3 % in translation)
+        assert res["vs_truth_rot_deg"] < 0.1 and res["vs_truth_trans_rel"] < 1e-2, res
     if "input_size_is_fixed_point" in res:   # π³: an image stored at input_size is not resized again
         assert res["input_size_is_fixed_point"], res
     # the same poses as upstream's own post-processing, and clearly not the inverted convention

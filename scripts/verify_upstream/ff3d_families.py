@@ -315,27 +315,34 @@ def check_fast3r(preset: str, imgs) -> dict[str, Any]:
 
 
 def check_dust3r(preset: str, imgs) -> dict[str, Any]:
-    """DUSt3R: the demo's sequence (load_images 512, complete symmetrised pairs, inference, PointCloudOptimizer,
-    MST init, 300 iterations, cosine, lr 0.01) rerun on the recorded pair outputs; get_im_poses is c2w."""
-    import torch
-    from dust3r.cloud_opt import GlobalAlignerMode, global_aligner
-    from dust3r.image_pairs import make_pairs
-    from dust3r.inference import inference
-    from dust3r.utils.image import load_images
+    """DUSt3R: random weights give pointmaps half behind their cameras, on which the demo's own MST
+    initialisation estimates focals of ~0 and a NaN loss, so every pose is NaN (dust3r_nonfinite.py). The
+    reading is therefore checked on exact pointmaps of the rendered plane (a stand-in network): our adapter and the
+    demo's sequence (load_images 512, complete symmetrised pairs, PointCloudOptimizer, MST init, 300 iterations,
+    cosine, lr 0.01; get_im_poses c2w) against the rendering's poses, up to DUSt3R's free scale. The tiny random
+    network must then be refused by the adapter (FF3DFailure) exactly because upstream's initial loss is NaN."""
+    import math
 
-    ad = make(preset, config=str(CONFIGS / "dust3r_tiny.json"))
+    import dust3r_nonfinite as D
+
+    from topobench.harness.specs import FF3DFailure
+
     t0 = time.time()
-    out = ad.infer(imgs)
-    dt = time.time() - t0
-    with tempfile.TemporaryDirectory() as tmp:
-        v = load_images(write_pngs(imgs, Path(tmp)), size=512, verbose=False)
-    pairs = make_pairs(v, scene_graph="complete", prefilter=None, symmetrize=True)
-    with torch.no_grad():
-        o = inference(pairs, ad.model(), "cpu", batch_size=1, verbose=False)
-    scene = global_aligner(o, device="cpu", mode=GlobalAlignerMode.PointCloudOptimizer, verbose=False)
-    scene.compute_global_alignment(init="mst", niter=300, schedule="cosine", lr=0.01)
-    P = scene.get_im_poses().detach().numpy()
-    return {**pose_gap(out.poses, anchor(P)), "n_pairs": len(pairs), "forward_and_alignment_s": round(dt, 1)}
+    valid = D.valid_pointmaps(imgs)
+    init = D.random_init(imgs)
+    ad = make(preset, config=str(CONFIGS / "dust3r_tiny.json"))
+    try:
+        ad.infer(imgs)
+        refused = False
+    except FF3DFailure:
+        refused = True
+    truth = valid["ours_vs_truth"]
+    return {**valid["ours_vs_upstream"], "vs_truth_rot_deg": truth["rot_deg"], "vs_truth_trans_rel":
+            truth["trans_rel"], "vs_truth_scale": valid["ours_scale"], "upstream_vs_truth": valid["upstream_vs_truth"],
+            "random_init_loss_nan": bool(math.isnan(init["init_loss"])), "random_init_focals": init["init_focals"],
+            "random_share_behind_camera": init["share_behind_camera"],
+            "random_refused": refused, "random_refused_iff_upstream_nan": refused == math.isnan(init["init_loss"]),
+            "s": round(time.time() - t0, 1)}
 
 
 CHECKS = {"vggt": check_vggt, "zipmap": check_zipmap, "zipmap-ref": check_zipmap, "pi3": check_pi3,
