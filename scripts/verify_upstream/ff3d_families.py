@@ -89,8 +89,10 @@ def pose_gap(A: np.ndarray, B: np.ndarray) -> dict[str, float]:
     """Largest rotation angle [deg] and translation difference (relative to the largest translation) between
     two sets of c2w poses, and the same against the *inverted* convention (a w2c/c2w mix-up shows there)."""
     def gaps(X, Y):
-        dR = np.einsum("nji,njk->nik", X[:, :3, :3], Y[:, :3, :3])
-        ang = np.degrees(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        # ‖R₁ − R₂‖_F = 2√2 sin(θ/2): exact at small angles, where arccos((tr − 1)/2) of float32 rotations
+        # floors at ~0.03°
+        fro = np.linalg.norm(X[:, :3, :3] - Y[:, :3, :3], axis=(1, 2))
+        ang = np.degrees(2 * np.arcsin(np.clip(fro / (2 * np.sqrt(2)), 0, 1)))
         scale = max(np.abs(Y[:, :3, 3]).max(), 1e-9)
         return float(ang.max()), float(np.abs(X[:, :3, 3] - Y[:, :3, 3]).max() / scale)
 
@@ -119,6 +121,53 @@ def make(preset: str, **conf):
     from topobench.plugins.ff3d.catalog import create
 
     return create(preset, device="cpu", random_init=True, min_views=2, **conf)
+
+
+# ----------------------------------------------------------------------------------------- small networks
+# The conventions under test (input pixels, output keys, pose decode, c2w/w2c, anchoring) do not depend on the
+# network's depth, and VGGT-1B's forward took 28 min on this CPU. Where the package's constructor has no size
+# argument, the built network is shortened in place: its block lists are cut (the same classes, fewer
+# repetitions) and the adapter's cached network is replaced by it. Dense heads that read fixed intermediate
+# layers (VGGT's and ZipMap's DPT heads read blocks 4, 11, 17, 23) are switched off by the constructor's own
+# flags: the camera head, the one the adapter reads, takes the last block only.
+def _cut(blocks, n: int) -> None:
+    """Keep the first ``n`` blocks of a ModuleList (inside a DINOv2 BlockChunk where the list is chunked)."""
+    import torch
+
+    if len(blocks) == 1 and isinstance(blocks[0], torch.nn.ModuleList):
+        blocks = blocks[0]
+    del blocks[n:]
+
+
+def shrink_pi3(model) -> None:
+    """π³ / π³-X: DINOv2 ViT-L encoder 24 → 2 blocks, alternating decoder 36 → 4 (frame/global pairs; decode
+    concatenates its last two outputs), each head decoder (point, conf, camera, π³-X's metric) 5 → 1."""
+    _cut(model.encoder.blocks, 2)
+    del model.decoder[4:]
+    for name, sub in model.named_children():
+        if name.endswith("_decoder") and hasattr(sub, "blocks"):
+            del sub.blocks[1:]
+
+
+def shrink_vggt(model) -> None:
+    """VGGT / ZipMap aggregator: DINOv2 patch embed 24 → 2 blocks, frame/global attention 24 → 5 pairs (the
+    aggregator keeps block 4's output, the first of the DPT layers, which the camera head reads as the last)."""
+    agg = model.aggregator
+    if hasattr(agg.patch_embed, "blocks"):
+        _cut(agg.patch_embed.blocks, 2)
+    del agg.frame_blocks[5:]
+    del agg.global_blocks[5:]
+    agg.depth, agg.aa_block_num = 5, 5 // agg.aa_block_size
+
+
+def small(preset: str, **conf):
+    """Our adapter with a shortened random network (see above)."""
+    ad = make(preset, **conf)
+    model = ad.model()
+    {"pi3": shrink_pi3, "pi3x": shrink_pi3, "vggt": shrink_vggt, "zipmap": shrink_vggt,
+     "zipmap-ref": shrink_vggt}[preset](model)
+    ad._model = model
+    return ad
 
 
 def pixels(a, b) -> float:
@@ -150,7 +199,7 @@ def check_vggt(preset: str, imgs) -> dict[str, Any]:
     from vggt.utils.load_fn import load_and_preprocess_images
     from vggt.utils.pose_enc import pose_encoding_to_extri_intri
 
-    ad = make(preset)
+    ad = small(preset, config=str(CONFIGS / "vggt_small.json"))
     rec = Recorder(ad.model())
     t0 = time.time()
     out = ad.infer(imgs)
@@ -169,14 +218,16 @@ def check_zipmap(preset: str, imgs) -> dict[str, Any]:
         from zipmap.utils.geometry import closed_form_inverse_se3
     except ImportError:
         from vggt.utils.geometry import closed_form_inverse_se3
-    ad = make(preset)
+    cfg = CONFIGS / ("zipmap_ref_small.json" if preset == "zipmap-ref" else "zipmap_small.json")
+    ad = small(preset, config=str(cfg))
+    aff = bool(ad.model().aggregator.affine_invariant)
     rec = Recorder(ad.model())
     t0 = time.time()
     out = ad.infer(imgs)
     dt = time.time() - t0
     rec.close()
-    return _vggt_compare(ad, rec, out.poses, imgs, load_and_preprocess_images, pose_encoding_to_extri_intri,
-                         closed_form_inverse_se3, dt, torch)
+    return {**_vggt_compare(ad, rec, out.poses, imgs, load_and_preprocess_images, pose_encoding_to_extri_intri,
+                            closed_form_inverse_se3, dt, torch), "affine_invariant": aff}
 
 
 def check_pi3(preset: str, imgs) -> dict[str, Any]:
@@ -184,7 +235,7 @@ def check_pi3(preset: str, imgs) -> dict[str, Any]:
     ``camera_poses`` c2w, re-anchored on view 0 (π³ has no reference view)."""
     from pi3.utils.basic import load_images_as_tensor
 
-    ad = make(preset)
+    ad = small(preset)
     rec = Recorder(ad.model())
     t0 = time.time()
     out = ad.infer(imgs)
@@ -214,22 +265,24 @@ def check_mapanything(preset: str, imgs) -> dict[str, Any]:
     cfg = CONFIGS / "mapanything_small.json"
     ad = make(preset, config=str(cfg))
     model = ad.model()
-    rec = Recorder(model)
     got: list[Any] = []
+    calls: list[tuple[Any, Any]] = []
     infer = model.infer
 
-    def recording_infer(*a, **k):
+    def recording_infer(*a, **k):   # the views the adapter hands to infer, and what infer returns
+        calls.append((a, k))
         got.append(infer(*a, **k))
         return got[-1]
 
     model.infer = recording_infer
     t0 = time.time()
-    out = ad.infer(imgs)
+    try:
+        out = ad.infer(imgs)
+    finally:
+        del model.infer
     dt = time.time() - t0
-    rec.close()
-    del model.infer
-    args, kwargs, _ = rec.calls[-1]
-    views_ours = args[0] if args else next(iter(kwargs.values()))   # infer calls forward with a keyword
+    args, kwargs = calls[-1]
+    views_ours = args[0] if args else kwargs["views"]
     with tempfile.TemporaryDirectory() as tmp:
         views_up = load_images(write_pngs(imgs, Path(tmp)))
     diff = max(pixels(a["img"], b["img"]) for a, b in zip(views_ours, views_up, strict=True))
@@ -262,27 +315,34 @@ def check_fast3r(preset: str, imgs) -> dict[str, Any]:
 
 
 def check_dust3r(preset: str, imgs) -> dict[str, Any]:
-    """DUSt3R: the demo's sequence (load_images 512, complete symmetrised pairs, inference, PointCloudOptimizer,
-    MST init, 300 iterations, cosine, lr 0.01) rerun on the recorded pair outputs; get_im_poses is c2w."""
-    import torch
-    from dust3r.cloud_opt import GlobalAlignerMode, global_aligner
-    from dust3r.image_pairs import make_pairs
-    from dust3r.inference import inference
-    from dust3r.utils.image import load_images
+    """DUSt3R: random weights give pointmaps half behind their cameras, on which the demo's own MST
+    initialisation estimates focals of ~0 and a NaN loss, so every pose is NaN (dust3r_nonfinite.py). The
+    reading is therefore checked on exact pointmaps of the rendered plane (a stand-in network): our adapter and the
+    demo's sequence (load_images 512, complete symmetrised pairs, PointCloudOptimizer, MST init, 300 iterations,
+    cosine, lr 0.01; get_im_poses c2w) against the rendering's poses, up to DUSt3R's free scale. The tiny random
+    network must then be refused by the adapter (FF3DFailure) exactly because upstream's initial loss is NaN."""
+    import math
 
-    ad = make(preset, config=str(CONFIGS / "dust3r_tiny.json"))
+    import dust3r_nonfinite as D
+
+    from topobench.harness.specs import FF3DFailure
+
     t0 = time.time()
-    out = ad.infer(imgs)
-    dt = time.time() - t0
-    with tempfile.TemporaryDirectory() as tmp:
-        v = load_images(write_pngs(imgs, Path(tmp)), size=512, verbose=False)
-    pairs = make_pairs(v, scene_graph="complete", prefilter=None, symmetrize=True)
-    with torch.no_grad():
-        o = inference(pairs, ad.model(), "cpu", batch_size=1, verbose=False)
-    scene = global_aligner(o, device="cpu", mode=GlobalAlignerMode.PointCloudOptimizer, verbose=False)
-    scene.compute_global_alignment(init="mst", niter=300, schedule="cosine", lr=0.01)
-    P = scene.get_im_poses().detach().numpy()
-    return {**pose_gap(out.poses, anchor(P)), "n_pairs": len(pairs), "forward_and_alignment_s": round(dt, 1)}
+    valid = D.valid_pointmaps(imgs)
+    init = D.random_init(imgs)
+    ad = make(preset, config=str(CONFIGS / "dust3r_tiny.json"))
+    try:
+        ad.infer(imgs)
+        refused = False
+    except FF3DFailure:
+        refused = True
+    truth = valid["ours_vs_truth"]
+    return {**valid["ours_vs_upstream"], "vs_truth_rot_deg": truth["rot_deg"], "vs_truth_trans_rel":
+            truth["trans_rel"], "vs_truth_scale": valid["ours_scale"], "upstream_vs_truth": valid["upstream_vs_truth"],
+            "random_init_loss_nan": bool(math.isnan(init["init_loss"])), "random_init_focals": init["init_focals"],
+            "random_share_behind_camera": init["share_behind_camera"],
+            "random_refused": refused, "random_refused_iff_upstream_nan": refused == math.isnan(init["init_loss"]),
+            "s": round(time.time() - t0, 1)}
 
 
 CHECKS = {"vggt": check_vggt, "zipmap": check_zipmap, "zipmap-ref": check_zipmap, "pi3": check_pi3,
