@@ -3,7 +3,7 @@
 # latency of one 10-view call (query + 9 references; paper Table 3) with `bench perf ff3d` — real weights when
 # they are found (see `bench plugins`), otherwise random initialisation (latency does not depend on weight
 # values; the table's "weights" column says which) — then the real-package adapter tests of the installed
-# families (tests/test_ff3d_upstream.py) and the offline pipeline's GPU path: effnet-gem on CUDA, checked against
+# families (tests/plugins/ff3d/test_upstream.py) and the offline pipeline's GPU path: effnet-gem on CUDA, checked against
 # its CPU descriptors. Writes everything under ${OUT:-gpu-check}/.
 #   usage: bash benchmarks/gpu_check.sh   (after: pip install -e '.[test,da3]'; pip install --no-deps depth-anything-3)
 set -uo pipefail
@@ -58,11 +58,11 @@ while read -r preset plan; do
     | tee "$OUT/ff3d-$preset.txt" || { echo "$preset: failed or timed out"; rc=1; }
 done < "$OUT/hub-plan.txt"
 
-# the real-package checks (issue 21; tests/test_ff3d_upstream.py): every installed family's adapter against the
+# the real-package checks (issue 21; tests/plugins/ff3d/test_upstream.py): every installed family's adapter against the
 # package's own loader and post-processing (random init, shortened networks, CPU); a family whose package is
 # absent is skipped with the reason (-rs lists them). MapAnything offline needs TORCH_HOME with
 # hub/facebookresearch_dinov2_main (README "Verified against upstream").
-FF3D_UPSTREAM_OUT="$OUT/ff3d-upstream" timeout 1800 python -m pytest -q -m slow -rs -p no:cacheprovider tests/test_ff3d_upstream.py 2>&1 \
+FF3D_UPSTREAM_OUT="$OUT/ff3d-upstream" timeout 1800 python -m pytest -q -m slow -rs -p no:cacheprovider tests/plugins/ff3d/test_upstream.py 2>&1 \
   | tee "$OUT/ff3d-upstream-tests.txt"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "ff3d upstream tests: failed or timed out"; rc=1; }
 

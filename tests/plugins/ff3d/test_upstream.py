@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts" / "verify_upstream"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "scripts" / "verify_upstream"))
 import ff3d_families as V  # noqa: E402
 
 #: the modules each check imports (the package and what its own loaders need)
