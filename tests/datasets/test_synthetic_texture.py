@@ -17,7 +17,7 @@ def _one_panel_wall(blob_col: float | None, panels: bool) -> World:
     h, w = int(WALL_H * D), int(L * D)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
     blob = 0.0 if blob_col is None else 180 * np.exp(-((xx - blob_col) ** 2 + (yy - 130.0) ** 2) / (2 * 3.0**2))
-    tex = 60 + blob
+    tex = np.full((h, w), 60.0) + blob
     atlas = np.repeat(np.clip(tex, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
     seg = Segment(np.array([5.0, -3.0]), np.array([5.0, 3.0]), WALL_H, 0, [(0, L, 0)])
     cols = np.array([[0, w]], np.int64) if panels else np.zeros((0, 2), np.int64)
