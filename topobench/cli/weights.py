@@ -30,11 +30,10 @@ def cmd_weights(args: argparse.Namespace) -> int:
 
     reg = get_registry()
     presets = args.preset.split(",") if args.preset else None
-    chosen = WA.weight_entries(reg, presets)
     if args.action == "fetch":
         if not args.preset:
             raise UserError("bench weights fetch: name the presets to download with --preset (e.g. cosplace512)")
-        for e, spec in chosen:
+        for e, spec in WA.weight_entries(reg, presets):   # one by one, so each download is reported as it ends
             res = WA.fetch_one(e, spec, line=lambda t: print(t, file=sys.stderr))
             print(f"{e.name}: {res.path}" if res.fetched else f"{e.name}: already present at {res.path}")
         return 0

@@ -65,12 +65,17 @@ def image_hash(path: Path) -> str:
     return file_sha256(path)
 
 
+def frame_key(path: Path, transform: str = "") -> str:
+    """Content key of one image: its file's hash, plus the sequence's ``image_transform`` (how ``load_image``
+    turns a file into pixels, e.g. RobotCar's demosaicing + undistortion LUT) when it has one."""
+    key = image_hash(path)
+    return f"{key}|{transform}" if transform else key
+
+
 def frame_keys(seq: Sequence) -> list[str]:
-    """Content keys of a sequence's images: the files' hashes, plus the sequence's ``image_transform`` (how
-    ``load_image`` turns a file into pixels, e.g. RobotCar's demosaicing + undistortion LUT) when it has one."""
-    keys = [image_hash(f.image_path) for f in seq.frames]
+    """Content keys of a sequence's images (:func:`frame_key` of each frame)."""
     transform = getattr(seq, "image_transform", "")
-    return [f"{k}|{transform}" for k in keys] if transform else keys
+    return [frame_key(f.image_path, transform) for f in seq.frames]
 
 
 def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, batch: int = 32,
@@ -122,8 +127,7 @@ def query_stream(seq: Sequence, descriptors: np.ndarray, stride: int = 1, keys: 
         acc = se2.compose(acc, f.odometry) if i else se2.identity()
         if i % stride:
             continue
-        source = image_hash(f.image_path)
-        source = f"{source}|{transform}" if transform else source
+        source = frame_key(f.image_path, transform)
         lazy = LazyImage(source, f.load_image, keys.shape(source) if keys is not None else None)
         yield LazyQueryFrame(f.index, f.timestamp, lazy, acc.copy(), seq.intrinsics, descriptors[i])
         acc = se2.identity()

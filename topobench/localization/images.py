@@ -48,10 +48,6 @@ class LazyImage:
             self._shape = tuple(self.array().shape)
         return self._shape
 
-    @property
-    def shape_known(self) -> bool:
-        return self._shape is not None or self._array is not None
-
     def array(self) -> NDArray[np.uint8]:
         """The pixels (decoded once)."""
         if self._array is None:
