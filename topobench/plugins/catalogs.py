@@ -1,14 +1,21 @@
-"""The index shared by the descriptor and FF3D catalogs: families (plugin classes with a ``presets`` table)
-looked up by preset name."""
+"""What the descriptor and FF3D catalogs share: a family's presets table (:func:`preset_table`) and the index of
+families (plugin classes with a ``presets`` table) by preset name (:class:`Catalog`)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, TypeVar
 
 from topobench.harness.errors import UserError
 
-__all__ = ["Catalog"]
+__all__ = ["Catalog", "preset_table"]
+
+P = TypeVar("P")
+
+
+def preset_table(*presets: P) -> dict[str, P]:
+    """Presets by name, in the given order (a family module's ``PRESETS``); each has a ``name``."""
+    return {p.name: p for p in presets}  # type: ignore[attr-defined]
 
 
 class Catalog:

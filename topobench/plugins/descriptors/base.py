@@ -20,6 +20,7 @@ import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.harness.specs import Descriptor
+from topobench.plugins.catalogs import preset_table  # noqa: F401 - re-exported (the family modules' import)
 from topobench.plugins.weights import WeightSpec, load_strict, read_state, require_weights, sha256_of
 
 __all__ = ["Preset", "preset_table", "OfficialDescriptor", "MEAN", "STD"]
@@ -50,11 +51,6 @@ class Preset:
     @property
     def description(self) -> str:
         return f"{self.family} {self.backbone}, {self.dim}-d (official weights: {self.weights.filename})"
-
-
-def preset_table(*presets: Preset) -> dict[str, Preset]:
-    """Presets by name, in the given order (a family module's :data:`PRESETS`)."""
-    return {p.name: p for p in presets}
 
 
 class OfficialDescriptor(Descriptor):

@@ -8,8 +8,9 @@ import contextlib
 import importlib.util
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any
 
+from topobench.plugins.catalogs import preset_table  # noqa: F401 - re-exported (the family modules' import)
 from topobench.plugins.weights import WeightSpec, weights_status
 
 __all__ = ["FF3DPreset", "preset_table", "preset_status", "TorchDevice"]
@@ -41,12 +42,6 @@ class FF3DPreset:
         return f"{self.name} ({self.repo}; weights {self.licence})"
 
 
-P = TypeVar("P", bound=FF3DPreset)
-
-
-def preset_table(*presets: P) -> dict[str, P]:
-    """Presets by name, in the given order (a family module's ``PRESETS``)."""
-    return {p.name: p for p in presets}
 
 
 def preset_status(preset: FF3DPreset) -> Callable[[dict[str, Any]], str]:
