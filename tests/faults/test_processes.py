@@ -126,7 +126,7 @@ def test_stale_temporary_result_directories_are_removed(tmp_path):
     assert not stale.exists() and fresh.exists() and (tmp_path / "ours_z").exists()
 
 
-def _interrupt_when(args, needle: str, tmp_path, env=None, timeout: float = 240):
+def _interrupt_when(args, needle: str, tmp_path, env=None, timeout: float = 240, after: float = 0.5):
     """Start ``bench`` in its own session (as a terminal would have it), press Ctrl-C (SIGINT to the whole
     process group) once ``needle`` appears on stderr; returns (exit code, stderr)."""
     err = tmp_path / "stderr.txt"
@@ -137,7 +137,8 @@ def _interrupt_when(args, needle: str, tmp_path, env=None, timeout: float = 240)
     while needle not in err.read_text() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
     assert proc.poll() is None, err.read_text()[-3000:]
-    time.sleep(0.5)
+    time.sleep(after)
+    assert proc.poll() is None, "bench ended before the Ctrl-C: " + err.read_text()[-3000:]
     os.killpg(proc.pid, signal.SIGINT)
     rc = proc.wait(120)
     survivors: list[str] = []
@@ -159,9 +160,12 @@ def _interrupt_when(args, needle: str, tmp_path, env=None, timeout: float = 240)
 @pytest.mark.parametrize("stage", ["world-generation", "shared-stages"])
 def test_ctrl_c_is_one_line_exit_130_and_no_traceback(world, tmp_path, stage):
     if stage == "world-generation":   # a world not generated yet, in a private root
+        # the whole route (~2,500 frames, ~4 s of rendering here) so that the Ctrl-C lands inside the rendering:
+        # a world of SMALL's 355 frames rendered, and the run finished, before the Ctrl-C on a quick machine
         args = ["run", "--method", "vpr-ff3d", "--query", "night", "--seeds", "0", *SMALL,
-                "--set", "dataset.seed=7", "--set", f"dataset.root={tmp_path / 'w'}", "--out", tmp_path / "r"]
-        needle = "rendering synthetic-indoor"
+                "--set", "dataset.route_fraction=1.0", "--set", "dataset.seed=7",
+                "--set", f"dataset.root={tmp_path / 'w'}", "--out", tmp_path / "r"]
+        needle, done = "rendering synthetic-indoor", "bench run:"
     else:                             # the shared stages of two workers, in a fresh cache
         import shutil
 
@@ -169,9 +173,10 @@ def test_ctrl_c_is_one_line_exit_130_and_no_traceback(world, tmp_path, stage):
         shutil.copytree(world, tmp_path / "w" / world.name)
         args = ["run", "--method", "vpr-ff3d,ours", "--query", "night", "--seeds", "0", *SMALL, "--workers", "2",
                 "--set", f"dataset.root={tmp_path / 'w'}", "--cache-dir", tmp_path / "c", "--out", tmp_path / "r"]
-        needle = "shared stage"
-    rc, err, survivors = _interrupt_when(args, needle, tmp_path)
+        needle, done = "shared stage", "shared stages (descriptor state, descriptors, maps) ready"
+    rc, err, survivors = _interrupt_when(args, needle, tmp_path, after=0.2)
     assert rc == 130, err[-3000:]
+    assert done not in err, f"the Ctrl-C came after the {stage} stage: {err[-3000:]}"
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
     assert [ln for ln in err.splitlines() if ln.startswith("bench:")] == ["bench: interrupted"]
     assert survivors == []
