@@ -167,3 +167,35 @@ def test_the_fast_npz_reader_matches_numpy_and_defers_what_it_does_not_know(tmp_
     raw[-200] ^= 1
     path.write_bytes(bytes(raw))
     assert cache.get_arrays("ff3d", "k" * 64) is None and not path.exists()
+
+
+@pytest.mark.parametrize("fingerprint", [
+    {"family": "counting"},
+    {"z": 1, "a": {"nested": [1.5, None, True], "ü": "naïve"}, "path": __import__("pathlib").Path("/w/x.pt")},
+])
+@pytest.mark.parametrize("with_k", [False, True])
+def test_the_call_key_is_key_of_its_parts(tmp_path, fingerprint, with_k):
+    """CachedFF3D.key serialises the fingerprint once; it must stay the key every stored entry has."""
+    model = _Counting()
+    model.fingerprint = fingerprint
+    ff3d = CachedFF3D(model, Cache(tmp_path / "c"))
+    images = [np.full((4, 5, 3), i, np.uint8) for i in range(3)]
+    Ks = np.stack([K] * 3) if with_k else None
+    want = key_of("ff3d", fingerprint, [pixel_hash(im) for im in images],
+                  pixel_hash(Ks.astype(np.float64)) if with_k else None)
+    assert ff3d.key(images, Ks) == want
+    assert ff3d.key(images[::-1], Ks) != want     # the order of the images is part of the key
+
+
+def test_preload_reads_every_stored_shard(tmp_path):
+    cache = Cache(tmp_path / "cache")
+    keys = ImageKeys(cache)
+    sources = [hashlib.sha256(bytes([i])).hexdigest() for i in range(20)]
+    for i, src in enumerate(sources):
+        keys.record(src, np.full((2, 3, 3), i, np.uint8))
+    keys.flush()
+    fresh = ImageKeys(cache)
+    assert fresh.preload() == 20
+    assert len(fresh._shards) == len({s[:2] for s in sources})
+    assert [fresh.lookup(s)[0] for s in sources] == [keys.lookup(s)[0] for s in sources]
+    assert ImageKeys(Cache(tmp_path / "empty")).preload() == 0          # no image_keys/ directory yet

@@ -67,22 +67,56 @@ def _check(src: ArrayLike, dst: ArrayLike) -> tuple[NDArray[np.float64], NDArray
 
 def umeyama(src: ArrayLike, dst: ArrayLike) -> Sim2:
     """Least-squares similarity mapping ``src → dst`` (Umeyama 1991), reflection-free, closed form."""
-    s, d = _check(src, dst)
+    return _umeyama(*_check(src, dst))
+
+
+def _umeyama(s: NDArray[np.float64], d: NDArray[np.float64]) -> Sim2:
+    """:func:`umeyama` of checked points. With ``S = diag(1, sign(det U · det Vᵀ))``: ``R = U S Vᵀ``,
+    ``scale = tr(Σ S) / σ²_s``. ``U S`` is ``U`` with its second column times ±1 and ``tr(Σ S) = σ₁ ± σ₂``: the
+    same numbers as the matrix products, without building them; the sign of the determinants of the orthogonal
+    ``U``, ``Vᵀ`` (±1) is their 2×2 expansion's."""
+    n = s.shape[0]
     mu_s, mu_d = s.mean(axis=0), d.mean(axis=0)
     sc, dc = s - mu_s, d - mu_d
-    var_s = float((sc**2).sum() / s.shape[0])
+    var_s = float((sc**2).sum() / n)
     if var_s < 1e-18:
         raise DegenerateAlignment("source points coincide: scale and rotation are undetermined")
-    cov = dc.T @ sc / s.shape[0]
+    cov = dc.T @ sc / n
     u, sing, vt = np.linalg.svd(cov)
-    corr = np.diag([1.0, np.sign(np.linalg.det(u) * np.linalg.det(vt)) or 1.0])
-    rot = u @ corr @ vt
-    scale = float(np.trace(np.diag(sing) @ corr) / var_s)
+    det_u = u[0, 0] * u[1, 1] - u[0, 1] * u[1, 0]
+    det_vt = vt[0, 0] * vt[1, 1] - vt[0, 1] * vt[1, 0]
+    flip = -1.0 if det_u * det_vt < 0 else 1.0
+    rot = (u * np.array([1.0, flip])) @ vt
+    scale = float((sing[0] + sing[1] * flip) / var_s)
     t = mu_d - scale * rot @ mu_s
     return Sim2(scale, float(np.arctan2(rot[1, 0], rot[0, 0])), t)
 
 
 _CHI2_2_MEDIAN = 2.0 * np.log(2.0)
+_PAIRS: dict[int, NDArray[np.int64]] = {}
+
+
+def _row_median(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.median(a, axis=1)`` as numpy computes it (the middle order statistic, or the mean ``(a + b) / 2``
+    of the two middle ones), from one ``partition`` without ``median``'s generic overhead; rows with a NaN go
+    to ``np.median`` itself."""
+    n = a.shape[1]
+    h = n // 2
+    if np.isnan(a).any():
+        return np.median(a, axis=1)
+    if n % 2:
+        return np.partition(a, h, axis=1)[:, h]
+    p = np.partition(a, (h - 1, h), axis=1)
+    return (p[:, h - 1] + p[:, h]) / 2.0
+
+
+def _all_pairs(n: int) -> NDArray[np.int64]:
+    """Every index pair ``(i < j)`` of ``n`` points in ``combinations`` order (memoised, read-only)."""
+    pairs = _PAIRS.get(n)
+    if pairs is None:
+        pairs = _PAIRS[n] = np.array(list(combinations(range(n), 2)))
+        pairs.flags.writeable = False
+    return pairs
 
 
 def robust_scale(median_sq: float, n: int) -> float:
@@ -114,10 +148,10 @@ def lmeds(
     s, d = _check(src, dst)
     n = s.shape[0]
     if n == 2:
-        return umeyama(s, d), np.ones(2, dtype=bool)
+        return _umeyama(s, d), np.ones(2, dtype=bool)
     n_pairs = n * (n - 1) // 2
     if n_pairs <= max(max_subsets, 45):
-        pairs = np.array(list(combinations(range(n), 2)))
+        pairs = _all_pairs(n)
     else:
         gen = rng if rng is not None else np.random.default_rng(0)
         i = gen.integers(0, n, size=max_subsets)
@@ -133,14 +167,14 @@ def lmeds(
     a = (zd[pairs[:, 1]] - zd[pairs[:, 0]]) / ds  # scale · e^{iφ}
     t = zd[pairs[:, 0]] - a * zs[pairs[:, 0]]
     res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2
-    med = np.median(res2, axis=1)
+    med = _row_median(res2)
     best = int(np.argmin(med))
     sigma = robust_scale(med[best], n)
     thresh = max((inlier_sigmas * sigma) ** 2, 1e-18)
     inliers = res2[best] <= thresh
     if inliers.sum() >= 2:
         try:
-            return umeyama(s[inliers], d[inliers]), inliers
+            return _umeyama(s[inliers], d[inliers]), inliers
         except DegenerateAlignment:
             pass
     ab, tb = a[best], t[best]

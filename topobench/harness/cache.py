@@ -12,6 +12,7 @@ import atexit
 import hashlib
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -132,7 +133,7 @@ def _read_npz(blob: bytes) -> dict[str, np.ndarray] | None:
         if dtype.hasobject:
             return None
         shape = tuple(int(v) for v in m.group(2).replace(" ", "").split(",") if v)
-        arr = np.frombuffer(data, dtype, offset=off + hl, count=int(np.prod(shape)) if shape else 1).reshape(shape)
+        arr = np.frombuffer(data, dtype, offset=off + hl, count=math.prod(shape)).reshape(shape)
         out[name[:-4]] = arr.copy()       # writable, as np.load's
         pos = start + csize
     return out if out and blob[pos:pos + 4] == b"PK\x01\x02" else None
@@ -158,9 +159,10 @@ class Cache(ArtifactStore):
     def get_arrays(self, kind: str, key: str) -> dict[str, np.ndarray] | None:
         if not self.enabled or self.overwrite:
             return None
-        path = self._path(kind, key)
+        path = os.path.join(os.fspath(self.root), kind, key[:2], f"{key}.npz")   # = _path(kind, key), without pathlib
         try:
-            blob = path.read_bytes()
+            with open(path, "rb", buffering=0) as fh:
+                blob = fh.readall()
         except OSError:
             return None
         try:
@@ -171,7 +173,7 @@ class Cache(ArtifactStore):
             if str(out.pop("__key__", "")) != key:
                 raise ValueError("key mismatch")
         except Exception as exc:  # noqa: BLE001 - corrupt entry: drop it and recompute
-            path.unlink(missing_ok=True)
+            Path(path).unlink(missing_ok=True)
             self.report(kind, key, f"{type(exc).__name__}: {exc}")
             return None
         self.hits += 1

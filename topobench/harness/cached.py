@@ -3,12 +3,14 @@ fingerprint, the ordered hashes of the input images' pixels and the intrinsics."
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from typing import Any
 
 import numpy as np
 
-from topobench.harness.cache import Cache, key_of
+from topobench.harness.cache import Cache
 from topobench.harness.imagekeys import ImageKeys
 from topobench.harness.imagekeys import pixel_hash as _hash_array
 from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput
@@ -36,6 +38,7 @@ class CachedFF3D(FF3DModel):
         self.input_size = model.input_size
         self.calls = 0
         self.hits = 0
+        self._fingerprint_json: str | None = None
 
     def _image_key(self, im: Any) -> str:
         return _hash_array(im) if isinstance(im, np.ndarray) else self.keys.pixel_key(im)
@@ -55,10 +58,21 @@ class CachedFF3D(FF3DModel):
     def fingerprint(self) -> dict[str, Any]:
         return self.model.fingerprint
 
+    def key(self, images, intrinsics=None) -> str:
+        """The cache key of a call: ``key_of("ff3d", fingerprint, image keys, intrinsics hash)``, with the
+        fingerprint's JSON serialised once per wrapper (the same string ``key_of`` builds: a JSON list is its
+        items' JSON joined by commas)."""
+        if self._fingerprint_json is None:
+            self._fingerprint_json = json.dumps(self.model.fingerprint, sort_keys=True, separators=(",", ":"),
+                                                default=str)
+        k = None if intrinsics is None else _hash_array(np.asarray(intrinsics, np.float64))
+        blob = (f'["ff3d",{self._fingerprint_json},'
+                f'{json.dumps([self._image_key(im) for im in images], separators=(",", ":"))},{json.dumps(k)}]')
+        return hashlib.sha256(blob.encode()).hexdigest()
+
     def infer(self, images, intrinsics=None) -> FF3DOutput:
         self.calls += 1
-        key = key_of("ff3d", self.model.fingerprint, [self._image_key(im) for im in images],
-                     None if intrinsics is None else _hash_array(np.asarray(intrinsics, np.float64)))
+        key = self.key(images, intrinsics)
         hit = self.cache.get_arrays("ff3d", key)
         if hit is not None:
             self.hits += 1

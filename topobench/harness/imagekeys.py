@@ -71,6 +71,18 @@ class ImageKeys:
             self._shards[shard] = got
         return got
 
+    def preload(self) -> int:
+        """Read every stored shard now (one pass over ``image_keys/``, before a run's query loop), so that no
+        frame pays for reading a shard on its first lookup; returns the number of entries known."""
+        if self.read:
+            try:
+                shards = sorted(d.name for d in os.scandir(self.cache.root / KIND) if d.is_dir())
+            except OSError:
+                shards = []
+            for shard in shards:
+                self._load(shard)
+        return sum(len(v) for v in self._shards.values())
+
     def lookup(self, source: str) -> list | None:
         """``[sha1, *shape]`` of a known source, else None."""
         entry = self._load(source[:2]).get(source)

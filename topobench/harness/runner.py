@@ -119,17 +119,30 @@ def query_stream(seq: Sequence, descriptors: np.ndarray, stride: int = 1, keys: 
 
     Each frame's image is decoded on first access (:class:`~topobench.harness.imagekeys.LazyQueryFrame`); its
     ``lazy_image`` is named by the file's content key (:func:`frame_keys`), with the shape ``keys`` knows."""
+    # stride 1: each frame's odometry is ``identity ⊕ u_i`` (frame 0: the identity), composed for the whole
+    # sequence at once before the first frame (the same numbers: cos 0 = 1, sin 0 = 0 exactly)
+    odometry = None
+    if stride == 1 and len(seq.frames):
+        odometry = se2.compose(se2.identity((len(seq.frames),)), np.array([f.odometry for f in seq.frames], float))
+        odometry[0] = se2.identity()
+    return _query_frames(seq, descriptors, stride, keys, odometry)
+
+
+def _query_frames(seq: Sequence, descriptors: np.ndarray, stride: int, keys: ImageKeys | None,
+                  odometry: np.ndarray | None) -> Iterator[QueryFrame]:
     from topobench.localization.images import LazyImage
 
     acc = se2.identity()
     transform = getattr(seq, "image_transform", "")
     for i, f in enumerate(seq.frames):
-        acc = se2.compose(acc, f.odometry) if i else se2.identity()
-        if i % stride:
-            continue
+        if odometry is None:
+            acc = se2.compose(acc, f.odometry) if i else se2.identity()
+            if i % stride:
+                continue
         source = frame_key(f.image_path, transform)
         lazy = LazyImage(source, f.load_image, keys.shape(source) if keys is not None else None)
-        yield LazyQueryFrame(f.index, f.timestamp, lazy, acc.copy(), seq.intrinsics, descriptors[i])
+        u = acc.copy() if odometry is None else odometry[i].copy()
+        yield LazyQueryFrame(f.index, f.timestamp, lazy, u, seq.intrinsics, descriptors[i])
         acc = se2.identity()
 
 
@@ -170,7 +183,9 @@ def _provenance(plugins: Mapping[str, Any]) -> dict[str, Any]:
 def _flat_diag(diag: Mapping[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {}
     for k, v in diag.items():
-        if isinstance(v, (list, tuple, np.ndarray)):
+        if type(v) is list and (all(type(x) is int for x in v) or all(type(x) is float for x in v)):
+            row[k] = ";".join(map(str, v))   # what the general case gives for a flat list of ints or of floats
+        elif isinstance(v, (list, tuple, np.ndarray)):
             row[k] = ";".join(str(x) for x in np.asarray(v).ravel().tolist())
         elif isinstance(v, (bool, int, float, str, np.generic)) or v is None:
             row[k] = v
@@ -314,6 +329,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     gt = {f.index: f.pose for f in query.frames}
     ts = {f.index: f.timestamp for f in query.frames}
     rows: list[dict[str, Any]] = []
+    image_keys.preload()   # the shards' reads happen here, once, not in the frames' decode and FF3D-cache stages
     stream = _timed(query_stream(query, q_desc, dataset.query_stride, keys=image_keys), timer, "decode")
     n_eval = (len(query) + dataset.query_stride - 1) // dataset.query_stride
     it = method.localize(deployable, stream, context)

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 __all__ = ["StageTimer"]
 
@@ -20,15 +18,8 @@ class StageTimer:
         self.totals: dict[str, float] = defaultdict(float)
         self.frame: dict[str, float] = defaultdict(float)
 
-    @contextmanager
-    def __call__(self, stage: str) -> Iterator[None]:
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            dt = time.perf_counter() - t0
-            self.totals[stage] += dt
-            self.frame[stage] += dt
+    def __call__(self, stage: str) -> _Stage:
+        return _Stage(self, stage)
 
     def add(self, stage: str, seconds: float) -> None:
         self.totals[stage] += seconds
@@ -39,3 +30,21 @@ class StageTimer:
         done = dict(self.frame)
         self.frame = defaultdict(float)
         return done
+
+
+class _Stage:
+    """One timed block of :class:`StageTimer` (a plain context manager: a frame enters a dozen of them, and a
+    generator-based one costs several times more per block)."""
+
+    __slots__ = ("timer", "stage", "t0")
+
+    def __init__(self, timer: StageTimer, stage: str) -> None:
+        self.timer, self.stage = timer, stage
+
+    def __enter__(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def __exit__(self, *exc: object) -> None:
+        dt = time.perf_counter() - self.t0
+        self.timer.totals[self.stage] += dt
+        self.timer.frame[self.stage] += dt
