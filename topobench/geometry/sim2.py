@@ -76,7 +76,7 @@ def _umeyama(s: NDArray[np.float64], d: NDArray[np.float64]) -> Sim2:
     same numbers as the matrix products, without building them; the sign of the determinants of the orthogonal
     ``U``, ``Vᵀ`` (±1) is their 2×2 expansion's."""
     n = s.shape[0]
-    mu_s, mu_d = s.mean(axis=0), d.mean(axis=0)
+    mu_s, mu_d = np.add.reduce(s, axis=0) / n, np.add.reduce(d, axis=0) / n   # = .mean(axis=0): numpy's _mean
     sc, dc = s - mu_s, d - mu_d
     var_s = float((sc**2).sum() / n)
     if var_s < 1e-18:
@@ -145,7 +145,12 @@ def lmeds(
     Gaussian noise ``‖r‖²/σ²`` is χ²₂ with median ``2 ln 2`` (Rousseeuw's 1.4826 is the 1-D constant and would
     overstate σ by ≈ 1.75×; DESIGN §6). Returns ``(transform, inlier_mask)``.
     """
-    s, d = _check(src, dst)
+    return _lmeds(*_check(src, dst), max_subsets=max_subsets, inlier_sigmas=inlier_sigmas, rng=rng)
+
+
+def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int = 200, inlier_sigmas: float = 2.5,
+           rng: np.random.Generator | None = None) -> tuple[Sim2, NDArray[np.bool_]]:
+    """:func:`lmeds` of checked points (float64 (n, 2), finite, n ≥ 2)."""
     n = s.shape[0]
     if n == 2:
         return _umeyama(s, d), np.ones(2, dtype=bool)
