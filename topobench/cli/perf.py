@@ -65,6 +65,8 @@ def add_parser(sub: Subparsers) -> None:
     pfr.add_argument("--seed", type=int, default=0)
     pfr.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override, e.g. filter.n_particles=200")
     pfr.add_argument("--cache-dir")
+    pfr.add_argument("--repeat", type=int, default=1, help="runs per method, alternating the methods; each column "
+                     "is the median of the runs' medians (default 1)")
     pfr.add_argument("--json", help="also write the split to this JSON file")
     pfr.set_defaults(func=cmd_perf_frame)
 
@@ -153,7 +155,7 @@ def cmd_perf_filter(args: argparse.Namespace) -> int:
 
 
 def cmd_perf_frame(args: argparse.Namespace) -> int:
-    """``bench perf frame``: each method's online time per query frame, split by stage (one run each)."""
+    """``bench perf frame``: each method's online time per query frame, split by stage (``--repeat`` runs each)."""
     import json
 
     from tabulate import tabulate
@@ -163,6 +165,8 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
     from topobench.harness.perf import frame_profile, machine_description
     from topobench.harness.registry import get_registry
 
+    if args.repeat < 1:
+        raise UserError(f"--repeat must be at least 1, got {args.repeat}")
     reg = get_registry()
     methods = [m for m in args.method.split(",") if m]
     sets = parse_sets(args.set or [])
@@ -173,7 +177,7 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None)
     machine = machine_description()
     rows = frame_profile(methods, descriptor=args.descriptor, ff3d=args.ff3d, dataset=args.dataset, query=query,
-                         seed=args.seed, cache=cache, sets=sets)
+                         seed=args.seed, cache=cache, sets=sets, repeat=args.repeat)
     cols = ["ff3d call", "ff3d cache", "decode", "references", "filter", "alignment", "other stages", "rest",
             "all but ff3d call", "total", "cpu all but ff3d call", "cpu total"]
     print(tabulate([[r["method"], *(f"{r[c]:.3f}" for c in cols), r["frames"],
@@ -185,6 +189,9 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
           f"diagnostics); cpu = the same in process CPU time (a loaded machine's wall times include waiting "
           f"for a core). Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_1_5_15']}, "
           f"compiled kernels {'on' if machine['compiled_kernels'] else 'off'}.")
+    if args.repeat > 1:
+        print(f"{args.repeat} runs per method: every column is the median of the runs' medians; all but ff3d call "
+              "per run: " + "; ".join(f"{r['method']} " + ", ".join(f"{v:.3f}" for v in r["spread"]) for r in rows))
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine, "query": query, "rows": rows}, indent=2))
     return 0

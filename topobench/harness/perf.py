@@ -319,15 +319,31 @@ FRAME_SPLIT = (("decode", ("decode",)), ("references", ("references",)), ("filte
 
 
 def frame_profile(methods: Sequence[str], *, descriptor: str, ff3d: str, dataset: str, query: str, seed: int,
-                  cache: Any, sets: dict[str, str] | None = None) -> list[dict[str, Any]]:
+                  cache: Any, sets: dict[str, str] | None = None, repeat: int = 1) -> list[dict[str, Any]]:
     """Each method's online time per query frame on one run, split into the FF3D model call, the FF3D cache
     (image hashing, lookup), image decode/resize, references, filter, alignment and the rest (the harness loop
     and whatever no stage times: the wall time of a frame's cycle minus its stages). Medians over the evaluated
     frames [ms]; the FF3D call is 0 on frames the FF3D cache served. ``cpu all but ff3d call`` / ``cpu total``: the
-    same in process CPU time (robust on a loaded machine, where a frame's wall time includes waiting for a core)."""
+    same in process CPU time (robust on a loaded machine, where a frame's wall time includes waiting for a core).
+
+    ``repeat`` > 1 runs each method that many times, alternating the methods: every column is then the median
+    of the runs' medians, and ``spread`` holds each run's ``all but ff3d call`` (a shared or throttled machine
+    moves whole runs, not single frames)."""
     import tempfile
 
     import numpy as np
+
+    if repeat > 1:
+        runs = [frame_profile(methods, descriptor=descriptor, ff3d=ff3d, dataset=dataset, query=query, seed=seed,
+                              cache=cache, sets=sets) for _ in range(repeat)]
+        out = []
+        for i, first in enumerate(runs[0]):
+            rows = [r[i] for r in runs]
+            row = {k: (float(np.median([r[k] for r in rows])) if isinstance(v, float) else v)
+                   for k, v in first.items()}
+            row["spread"] = [r["all but ff3d call"] for r in rows]
+            out.append(row)
+        return out
 
     from topobench.harness import runner as R
     from topobench.harness.config import config_hash

@@ -336,15 +336,18 @@ class TopoMap(DeployableMap):
         return hit
 
     def lazy_image(self, r: int):
-        """Representative ``r``'s image decoded on first use (:meth:`image`), named by the sha256 of its JPEG
-        (memoised per map): an FF3D cache hit needs no decode."""
-        from topobench.localization.images import LazyImage, file_source
+        """Representative ``r``'s image decoded on first use (:meth:`image`), named by the sha256 of its JPEG:
+        an FF3D cache hit needs no decode. One object per representative for the map's life (its source, and
+        the pixel key the FF3D cache finds for it, are looked up once; its pixels are :meth:`image`'s memo)."""
+        memo = self.__dict__.setdefault("_lazy", {})
+        img = memo.get(r)
+        if img is None:
+            from topobench.localization.images import LazyImage, file_source
 
-        memo = self.__dict__.setdefault("_sources", {})
-        if r not in memo:
-            memo[r] = (file_source(self._dir / f"{r:05d}.jpg") if self._dir is not None
-                       else file_source(data=self._jpeg[r]))
-        return LazyImage(memo[r], lambda: self.image(r))
+            source = (file_source(self._dir / f"{r:05d}.jpg") if self._dir is not None
+                      else file_source(data=self._jpeg[r]))
+            img = memo[r] = LazyImage(source, lambda: self.image(r))
+        return img
 
     def save(self, directory: Path) -> None:
         directory = Path(directory)
