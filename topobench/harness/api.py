@@ -204,8 +204,8 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
     from topobench.harness.grid import expand_grid, split_list
     from topobench.harness.progress import set_current
     from topobench.harness.registry import get_registry
-    from topobench.harness.results import find_existing, iter_results
-    from topobench.harness.runner import Resolved, RunSpec, bind_dataset, execute_run, planned_run
+    from topobench.harness.results import iter_results
+    from topobench.harness.runner import Resolved, RunSpec, bind_dataset, execute_run
     from topobench.harness.scheduler import parse_gpus
     from topobench.harness.scheduler import run_grid as run_local
     from topobench.harness.specs import PluginContext
@@ -284,12 +284,19 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
         failed.extend((s.label(), f"{msg} (log: {log})") for s, msg, log in pool.failed)
     objects: dict = {}
     sequential = specs if workers == 1 and not gpus and executor == "local" else []
+    finished: set[int] = set()
     if sequential:
+        from topobench.harness.plan import finished_runs
+
+        # resume as the parallel executors do: one line for the finished runs, one for those recomputed
+        # because their inputs changed (each run below checks again: execute_run reuses only a match)
+        _, todo = finished_runs(specs, out, opts.rerun, progress.line, store=cache)
+        finished = set(range(len(specs))) - set(todo)
         progress.grid_start(len(specs))
     for i, spec in enumerate(sequential, 1):
         progress.line(f"[{i}/{len(specs)}] {spec.label()}")
         try:
-            resumed = not opts.rerun and find_existing(out, planned_run(spec, registry)) is not None
+            resumed = i - 1 in finished
             result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=opts.rerun,
                                  progress=progress, objects=objects)
         except Exception as exc:  # noqa: BLE001 - one run's failure never stops the grid

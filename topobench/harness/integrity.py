@@ -47,14 +47,17 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return h
 
 
-def verified_hashes(root: Path, rels: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
+def verified_hashes(root: Path, rels: Iterable[str], stamp: Path | None = None
+                    ) -> tuple[dict[str, str], dict[str, str]]:
     """The sha256 of every file ``root/rel``, reusing the stamp file's entries whose stat signature still
-    matches (and recording the others in it when ``root`` is writable).
+    matches (and recording the others in it when its directory is writable). The stamp file is
+    ``root/.sha256-stamp.json`` unless ``stamp`` names another (e.g. in the cache, beside read-only data).
 
     Returns ``(hashes, previous)``: ``previous`` holds, for files whose signature changed since they were
     stamped, the hash they had then (to name what changed). A missing file raises ``FileNotFoundError``."""
     root = Path(root)
-    stamp_path = root / STAMP_NAME
+    elsewhere = stamp is not None
+    stamp_path = Path(stamp) if stamp is not None else root / STAMP_NAME
     try:
         stamp = json.loads(stamp_path.read_text())
         if not isinstance(stamp, dict):
@@ -81,12 +84,14 @@ def verified_hashes(root: Path, rels: Iterable[str]) -> tuple[dict[str, str], di
         hashes[rel] = h
     if changed:
         try:
-            fd, tmp = tempfile.mkstemp(prefix=".tmp-stamp-", dir=root)
+            if elsewhere:
+                stamp_path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-stamp-", dir=stamp_path.parent)
             with os.fdopen(fd, "w") as fh:
                 json.dump(stamp, fh, separators=(",", ":"))
             os.replace(tmp, stamp_path)
         except OSError:  # a read-only copy of the data: verify every time, store nothing
-            Path(locals().get("tmp", root / ".none")).unlink(missing_ok=True)
+            Path(locals().get("tmp", stamp_path.parent / ".none")).unlink(missing_ok=True)
     return hashes, previous
 
 

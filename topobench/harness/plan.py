@@ -10,21 +10,41 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from topobench.harness.runner import RunSpec
 
-__all__ = ["finished_runs", "stale_runs", "shared_stage_specs", "costliest_first"]
+__all__ = ["finished_runs", "changed_line", "stale_runs", "shared_stage_specs", "costliest_first"]
 
 
-def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Callable[[str], None] = print
-                  ) -> tuple[list[Any], list[int]]:
-    """Resume: the stored results of the runs already finished in ``out_dir`` (same config hash) and the
-    indices of the runs still to do; with ``rerun`` nothing counts as finished."""
+def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Callable[[str], None] = print,
+                  store: Any = None) -> tuple[list[Any], list[int]]:
+    """Resume: the stored results of the runs already finished in ``out_dir`` (same config hash, computed
+    from the same inputs) and the indices of the runs still to do; with ``rerun`` nothing counts as finished.
+
+    A stored run whose recorded inputs differ from the current ones (:func:`~topobench.harness.runner.
+    inputs_changed`: the dataset's content, the descriptor's or FF3D model's weights) is still to do: it is
+    recomputed (its directory replaced atomically) and one line says how many and why. ``store``: the cache
+    the datasets are bound to (their generated files and the stamps of input hashes; default: the default
+    cache)."""
+    from topobench.harness.registry import get_registry
     from topobench.harness.results import find_existing, read_result
-    from topobench.harness.runner import planned_run
+    from topobench.harness.runner import _plan, inputs_changed
+    from topobench.harness.specs import ArtifactStore
 
+    registry = get_registry()
+    store = store if store is not None else ArtifactStore()
+    objects: dict[str, Any] = {}
     done, todo = [], []
+    changed: dict[str, list[str]] = {}
     for i, s in enumerate(specs):
-        existing = None if rerun else find_existing(out_dir, planned_run(s))
+        res, _, _, run = _plan(s, registry)
+        existing = None if rerun else find_existing(out_dir, run)
         if existing is not None:
-            done.append(read_result(existing))
+            stored = read_result(existing)
+            why = inputs_changed(stored, s, res, store, None, objects)
+            if why:
+                for w in why:
+                    changed.setdefault(w, []).append(stored.run_id)
+                todo.append(i)
+                continue
+            done.append(stored)
         else:
             todo.append(i)
     if done:
@@ -35,7 +55,18 @@ def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Ca
                  f"({', '.join(sorted(stale)[:3])}{', …' if len(stale) > 3 else ''}): the run id hashes the "
                  "configuration, not the code, so their results may differ from what this code computes "
                  "(--rerun recomputes them)")
+    if changed:
+        line(changed_line(changed))
     return done, todo
+
+
+def changed_line(changed: dict[str, list[str]]) -> str:
+    """The one line that reports the finished runs recomputed because their inputs changed: ``changed`` maps
+    each change (a phrase of :func:`~topobench.harness.inputs.input_changes`) to the run ids it concerns."""
+    n = len({r for ids in changed.values() for r in ids})
+    whys = list(changed)
+    return (f"  {n} run(s) recomputed: their inputs changed since they ran ({'; '.join(whys[:3])}"
+            f"{f'; {len(whys) - 3} more' if len(whys) > 3 else ''})")
 
 
 def stale_runs(results: Sequence[Any]) -> dict[str, str]:

@@ -23,7 +23,7 @@ from typing import Any
 from topobench.harness.errors import UserError
 from topobench.harness.progress import ProgressPrinter
 from topobench.harness.runner import RunSpec
-from topobench.harness.scheduler import GridReport, costliest_first, finished_runs, log_name, shared_stage_specs
+from topobench.harness.scheduler import GridReport, _store, costliest_first, finished_runs, log_name, shared_stage_specs
 
 __all__ = ["run_grid_ray", "check_address"]
 
@@ -95,7 +95,7 @@ def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str,
     report = GridReport()
     logs = Path(out_dir) / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
-    report.done, todo_idx = finished_runs(specs, out_dir, rerun, line)
+    report.done, todo_idx = finished_runs(specs, out_dir, rerun, line, store=_store(cache_kw))
     progress.grid_start(len(specs), skipped=len(report.done))
     todo = [specs[i] for i in costliest_first(specs, todo_idx)]
     if not todo:

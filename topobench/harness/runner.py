@@ -24,6 +24,7 @@ from topobench.harness.cached import CachedFF3D
 from topobench.harness.config import config_hash, resolve
 from topobench.harness.errors import UserError
 from topobench.harness.imagekeys import ImageKeys, LazyQueryFrame
+from topobench.harness.inputs import dataset_digest
 from topobench.harness.integrity import file_sha256
 from topobench.harness.metrics import pose_errors, summarize
 from topobench.harness.registry import Registry, get_registry
@@ -32,7 +33,7 @@ from topobench.harness.specs import Dataset, Descriptor, MethodContext, PluginCo
 from topobench.harness.timing import StageTimer
 
 __all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descriptors", "query_stream", "Progress",
-           "bind_dataset"]
+           "bind_dataset", "plugin_objects", "inputs_changed"]
 
 
 @dataclass
@@ -153,7 +154,7 @@ def _git_sha() -> str | None:
         return None
 
 
-def _provenance(plugins: Mapping[str, Any]) -> dict[str, Any]:
+def _provenance(plugins: Mapping[str, Any], inputs: Mapping[str, Any] | None = None) -> dict[str, Any]:
     torch = sys.modules.get("torch")
     device = "cpu"
     if torch is not None and torch.cuda.is_available():
@@ -163,6 +164,7 @@ def _provenance(plugins: Mapping[str, Any]) -> dict[str, Any]:
     return {"topobench_version": __version__, "git_sha": _git_sha(), "code_sha256": code_sha256(),
             "python": platform.python_version(),
             "torch": getattr(torch, "__version__", None), "device": device, "plugins": dict(plugins),
+            **({"inputs": dict(inputs)} if inputs is not None else {}),
             "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "host": socket.gethostname()}
 
@@ -231,6 +233,61 @@ def bind_dataset(dataset: Any, context: PluginContext) -> Any:
     return dataset
 
 
+def plugin_objects(spec: RunSpec, res: Resolved, cache: Cache, progress: Progress | None,
+                   objects: dict[str, Any]) -> tuple[Dataset, Descriptor, Any]:
+    """The run's dataset (bound to ``cache`` and ``progress``), descriptor and FF3D model (None when the run
+    has none), created once per configuration and kept in ``objects`` (a grid reuses them across runs)."""
+    dkey = ("dataset", spec.dataset, config_hash(res.plugin_conf["dataset"]))
+    if dkey not in objects:
+        objects[dkey] = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]),
+                                     PluginContext(progress, cache))
+    desc_key = ("descriptor", spec.descriptor, config_hash(res.plugin_conf["descriptor"]), spec.dataset)
+    if desc_key not in objects:
+        objects[desc_key] = res.entries["descriptor"].create(**res.overrides["descriptor"])
+    ff3d = None
+    if spec.ff3d is not None:
+        fkey = ("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))
+        if fkey not in objects:
+            objects[fkey] = res.entries["ff3d"].create(**res.overrides["ff3d"])
+        ff3d = objects[fkey]
+    return objects[dkey], objects[desc_key], ff3d
+
+
+def stamp_dir(store: Any) -> Path | None:
+    """Where the stat-signature stamps of input files are kept (:func:`~topobench.harness.inputs.
+    prefill_image_hashes`): ``<cache>/stamps``; None for a store without a root."""
+    root = getattr(store, "root", None)
+    return Path(root) / "stamps" if root is not None else None
+
+
+def inputs_changed(stored: RunResult, spec: RunSpec, res: Resolved, cache: Cache, progress: Progress | None = None,
+                   objects: dict[str, Any] | None = None) -> list[str]:
+    """What of a stored result's inputs differs from the current ones (:func:`topobench.harness.inputs.
+    input_changes`: the dataset's content digest, the descriptor's and FF3D model's weights checksums); empty
+    when it can be reused. A part that cannot be determined now (a plugin that fails to load or to name its
+    weights; the run itself will report that) is not compared. ``objects`` as for :func:`plugin_objects`; it
+    also memoises the map sequences' digests (key ``"inputs-memo"``)."""
+    from topobench.harness.inputs import dataset_digest, input_changes
+
+    objects = objects if objects is not None else {}
+    try:
+        dataset, descriptor, ff3d = plugin_objects(spec, res, cache, progress, objects)
+    except Exception:  # noqa: BLE001 - executing the run reports the error in full
+        return []
+    memo = objects.setdefault("inputs-memo", {})
+    parts: dict[str, Any] = {}
+    for name, get in (("digest", lambda: dataset_digest(dataset.map_sequences(), dataset.query(spec.query),
+                                                        stamp_dir(cache), memo)),
+                      ("dataset_fp", lambda: dataset.fingerprint),
+                      ("descriptor_fp", lambda: descriptor.fingerprint),
+                      ("ff3d_fp", lambda: ff3d.fingerprint if ff3d is not None else None)):
+        try:
+            parts[name] = get()
+        except Exception:  # noqa: BLE001 - e.g. weights missing now: not compared (the run would fail)
+            parts[name] = None
+    return input_changes(stored.provenance, dataset_name=spec.dataset, **parts)
+
+
 def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
                 rerun: bool = False, progress: Progress | None = None,
                 objects: dict[str, Any] | None = None, map_only: bool = False) -> RunResult | Path | None:
@@ -240,28 +297,15 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     its directory (see :func:`map_dir_of`)."""
     registry = registry or get_registry()
     res, method, run_config, run = _plan(spec, registry)
-    existing = find_existing(out_dir, run)
-    if existing is not None and not rerun:
-        return read_result(existing)
-
     objects = objects if objects is not None else {}
     t_start = time.perf_counter()
-    dkey = ("dataset", spec.dataset, config_hash(res.plugin_conf["dataset"]))
-    if dkey not in objects:
-        objects[dkey] = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]),
-                                     PluginContext(progress, cache))
-    dataset: Dataset = objects[dkey]
-    desc_key = ("descriptor", spec.descriptor, config_hash(res.plugin_conf["descriptor"]), spec.dataset)
-    if desc_key not in objects:
-        objects[desc_key] = res.entries["descriptor"].create(**res.overrides["descriptor"])
-    descriptor: Descriptor = objects[desc_key]
-    ff3d = None
-    if spec.ff3d is not None:
-        fkey = ("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))
-        if fkey not in objects:
-            objects[fkey] = res.entries["ff3d"].create(**res.overrides["ff3d"])
-        ff3d = objects[fkey]
+    existing = find_existing(out_dir, run)
+    if existing is not None and not rerun:
+        stored = read_result(existing)
+        if not inputs_changed(stored, spec, res, cache, progress, objects):
+            return stored  # resume: the same configuration, computed from the same inputs
 
+    dataset, descriptor, ff3d = plugin_objects(spec, res, cache, progress, objects)
     timer = StageTimer()
     map_seqs = dataset.map_sequences()
     if not map_seqs or sum(len(s) for s in map_seqs) == 0:
@@ -271,6 +315,9 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         raise UserError(f"query {spec.query!r} of {spec.dataset!r} has {len(query)} frame(s); at least 2 are "
                         "needed (the first initialises and is not evaluated)")
 
+    # what the run reads of its dataset (recorded for resume); this also makes every image's hash known
+    # from the stamp files at a stat each, so the content keys below cost no second read of the images
+    inputs = {"dataset": dataset_digest(map_seqs, query if not map_only else None, stamp_dir(cache))}
     fit_descriptor(descriptor, map_seqs, cache)
     t0 = time.perf_counter()
     map_desc = np.concatenate([compute_descriptors(descriptor, s, cache, progress=progress) for s in map_seqs])
@@ -353,6 +400,6 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
               "n_query_frames": len(rows)}
     plugins = {"descriptor": descriptor.fingerprint, "ff3d": ff3d.fingerprint if ff3d else None,
                "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]}}
-    result = RunResult(run, metrics, timing, _provenance(plugins))
+    result = RunResult(run, metrics, timing, _provenance(plugins, inputs))
     write_result(out_dir, result, frames)
     return result

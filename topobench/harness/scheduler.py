@@ -65,9 +65,14 @@ def _init(cache_kw: dict[str, Any], threads: int = 1, parent: int | None = None)
 
 
 def _cache():
+    return _store(_STATE["cache_kw"])
+
+
+def _store(cache_kw: dict[str, Any]):
+    """The cache of a grid's keyword arguments (the datasets' artifact store too)."""
     from topobench.harness.cache import Cache
 
-    return Cache(**_STATE["cache_kw"])
+    return Cache(**cache_kw)
 
 
 def _prepare_fit(spec: RunSpec) -> None:
@@ -170,7 +175,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     logs.mkdir(parents=True, exist_ok=True)
 
     # resume: finished runs (same config hash) are skipped here, without starting a process for them
-    report.done, todo = finished_runs(specs, out_dir, rerun, line)
+    report.done, todo = finished_runs(specs, out_dir, rerun, line, store=_store(cache_kw))
     n_skipped = len(report.done)
     progress.grid_start(len(specs), skipped=n_skipped)
 
