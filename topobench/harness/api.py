@@ -200,7 +200,7 @@ def run_grid(options: GridOptions | None = None, /, *, variants: Sequence[Mappin
 def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_table: bool,
              progress: ProgressPrinter) -> GridReport:
     from topobench.harness.cache import Cache
-    from topobench.harness.config import format_config
+    from topobench.harness.config import config_hash, format_config
     from topobench.harness.grid import expand_grid, split_list
     from topobench.harness.progress import set_current
     from topobench.harness.registry import get_registry
@@ -239,11 +239,14 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
     cache = Cache(Path(opts.cache_dir) if opts.cache_dir else None, enabled=not opts.no_cache,
                   overwrite=opts.overwrite)
 
+    objects: dict = {}  # created plugins by configuration (runner.plugin_objects): resume's check reuses them
+
     def queries_of(name: str) -> list[str]:
         if name not in datasets_cache:  # once per dataset (each creation verifies the dataset's files)
             res = Resolved(RunSpec.probe(methods[0], descs[0], ff3ds[0], name, sets), registry)
             datasets_cache[name] = bind_dataset(res.entries["dataset"].create(**res.overrides["dataset"]),
                                                 PluginContext(progress, cache))
+            objects[("dataset", name, config_hash(res.plugin_conf["dataset"]))] = datasets_cache[name]
         return [q.name for q in datasets_cache[name].query_sequences()]
 
     for name in datasets:
@@ -274,15 +277,15 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
 
         pool = run_grid_ray(specs, out_dir=out, cache_kw=cache_kw, address=opts.ray_address, num_cpus=workers,
                             retries=opts.retries, rerun=opts.rerun, line=progress.line, datasets=datasets_cache,
-                            progress=progress)
+                            progress=progress, objects=objects)
         done = pool.done
         failed.extend((s.label(), f"{msg} (log: {log})") for s, msg, log in pool.failed)
     elif workers > 1 or gpus:
         pool = run_local(specs, out_dir=out, cache_kw=cache_kw, workers=workers, gpus=gpus, retries=opts.retries,
-                         rerun=opts.rerun, line=progress.line, datasets=datasets_cache, progress=progress)
+                         rerun=opts.rerun, line=progress.line, datasets=datasets_cache, progress=progress,
+                         objects=objects)
         done = pool.done
         failed.extend((s.label(), f"{msg} (log: {log})") for s, msg, log in pool.failed)
-    objects: dict = {}
     sequential = specs if workers == 1 and not gpus and executor == "local" else []
     finished: set[int] = set()
     if sequential:
@@ -290,7 +293,7 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
 
         # resume as the parallel executors do: one line for the finished runs, one for those recomputed
         # because their inputs changed (each run below checks again: execute_run reuses only a match)
-        _, todo = finished_runs(specs, out, opts.rerun, progress.line, store=cache)
+        _, todo = finished_runs(specs, out, opts.rerun, progress.line, store=cache, objects=objects)
         finished = set(range(len(specs))) - set(todo)
         progress.grid_start(len(specs))
     for i, spec in enumerate(sequential, 1):

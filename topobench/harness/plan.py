@@ -14,7 +14,7 @@ __all__ = ["finished_runs", "changed_line", "stale_runs", "shared_stage_specs", 
 
 
 def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Callable[[str], None] = print,
-                  store: Any = None) -> tuple[list[Any], list[int]]:
+                  store: Any = None, objects: dict[Any, Any] | None = None) -> tuple[list[Any], list[int]]:
     """Resume: the stored results of the runs already finished in ``out_dir`` (same config hash, computed
     from the same inputs) and the indices of the runs still to do; with ``rerun`` nothing counts as finished.
 
@@ -22,7 +22,7 @@ def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Ca
     inputs_changed`: the dataset's content, the descriptor's or FF3D model's weights) is still to do: it is
     recomputed (its directory replaced atomically) and one line says how many and why. ``store``: the cache
     the datasets are bound to (their generated files and the stamps of input hashes; default: the default
-    cache)."""
+    cache); ``objects``: plugins already created (:func:`~topobench.harness.runner.plugin_objects`), reused."""
     from topobench.harness.registry import get_registry
     from topobench.harness.results import find_existing, read_result
     from topobench.harness.runner import _plan, inputs_changed
@@ -30,7 +30,7 @@ def finished_runs(specs: Sequence[RunSpec], out_dir: Path, rerun: bool, line: Ca
 
     registry = get_registry()
     store = store if store is not None else ArtifactStore()
-    objects: dict[str, Any] = {}
+    objects = objects if objects is not None else {}
     done, todo = [], []
     changed: dict[str, list[str]] = {}
     for i, s in enumerate(specs):

@@ -78,10 +78,10 @@ def _task(spec: RunSpec, cache_kw: dict[str, Any], threads: int) -> dict[str, An
 def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], address: str | None = None,
                  num_cpus: int | None = None, retries: int = 1, rerun: bool = False,
                  line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None,
-                 progress: ProgressPrinter | None = None) -> GridReport:
+                 progress: ProgressPrinter | None = None, objects: dict[Any, Any] | None = None) -> GridReport:
     """Run the grid on Ray: ``address`` None starts a local Ray (``num_cpus`` CPUs), otherwise connects to
     the cluster there. Finished runs (same config hash in ``out_dir``) are skipped unless ``rerun``.
-    ``progress``: as for :func:`topobench.harness.scheduler.run_grid`."""
+    ``progress`` and ``objects``: as for :func:`topobench.harness.scheduler.run_grid`."""
     try:
         import ray
     except ImportError:
@@ -95,7 +95,8 @@ def run_grid_ray(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str,
     report = GridReport()
     logs = Path(out_dir) / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
-    report.done, todo_idx = finished_runs(specs, out_dir, rerun, line, store=_store(cache_kw))
+    report.done, todo_idx = finished_runs(specs, out_dir, rerun, line, store=_store(cache_kw),
+                                                objects=objects)
     progress.grid_start(len(specs), skipped=len(report.done))
     todo = [specs[i] for i in costliest_first(specs, todo_idx)]
     if not todo:

@@ -276,22 +276,28 @@ def inputs_changed(stored: RunResult, spec: RunSpec, res: Resolved, cache: Cache
         return []
     memo = objects.setdefault("inputs-memo", {})
     parts: dict[str, Any] = {}
-    for name, get in (("digest", lambda: dataset_digest(dataset.map_sequences(), dataset.query(spec.query),
-                                                        stamp_dir(cache), memo)),
-                      ("dataset_fp", lambda: dataset.fingerprint),
-                      ("descriptor_fp", lambda: descriptor.fingerprint),
-                      ("ff3d_fp", lambda: ff3d.fingerprint if ff3d is not None else None)):
-        try:
-            parts[name] = get()
-        except Exception:  # noqa: BLE001 - e.g. weights missing now: not compared (the run would fail)
-            parts[name] = None
+    for name, obj, get in (
+            ("digest", dataset,
+             lambda: dataset_digest(dataset.map_sequences(), dataset.query(spec.query), stamp_dir(cache), memo)),
+            ("dataset_fp", dataset, lambda: dataset.fingerprint),   # a world's fingerprint hashes its code: ~30 ms
+            ("descriptor_fp", descriptor, lambda: descriptor.fingerprint),
+            ("ff3d_fp", ff3d, lambda: ff3d.fingerprint if ff3d is not None else None)):
+        key = (name, id(obj), spec.query if name == "digest" else "")
+        if key not in memo:   # once per object (``objects`` keeps them alive, so the ids stay theirs)
+            try:
+                memo[key] = get()
+            except Exception:  # noqa: BLE001 - e.g. weights missing now: not compared (the run would fail)
+                memo[key] = None
+        parts[name] = memo[key]
     return input_changes(stored.provenance, dataset_name=spec.dataset, **parts)
 
 
 def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registry | None = None,
                 rerun: bool = False, progress: Progress | None = None,
                 objects: dict[str, Any] | None = None, map_only: bool = False) -> RunResult | Path | None:
-    """Execute one run (or return the stored result of the identical configuration) and store it.
+    """Execute one run and store it, or return the stored result of the identical configuration when it was
+    computed from the same inputs (:func:`inputs_changed`; ``rerun`` recomputes regardless). A run whose
+    inputs changed is recomputed and its directory replaced atomically.
 
     ``map_only``: stop once the run's deployable map is in the cache (a scheduler's shared stage) and return
     its directory (see :func:`map_dir_of`)."""

@@ -155,13 +155,14 @@ def log_name(spec: RunSpec) -> str:
 def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any], workers: int = 1,
              gpus: Sequence[str] = (), retries: int = 1, rerun: bool = False,
              line: Callable[[str], None] = print, datasets: dict[str, Any] | None = None,
-             progress: ProgressPrinter | None = None) -> GridReport:
+             progress: ProgressPrinter | None = None, objects: dict[Any, Any] | None = None) -> GridReport:
     """Run the grid, each run in a process of its own (a crash fails that run alone, then it is retried up
     to ``retries`` times); at most one run per GPU (``gpus``, pinned with ``CUDA_VISIBLE_DEVICES``) or
     ``workers`` runs at once. Returns the finished results and the failures with their log files.
 
     ``progress``: where the shared stages and the runs are reported (live bars on a terminal); default the
-    plain lines, to ``line``."""
+    plain lines, to ``line``. ``objects``: plugins the caller created already (resume's input check reuses
+    them: :func:`~topobench.harness.plan.finished_runs`)."""
     import multiprocessing as mp
 
     progress = progress or ProgressPrinter(sink=line)
@@ -175,7 +176,7 @@ def run_grid(specs: Sequence[RunSpec], *, out_dir: Path, cache_kw: dict[str, Any
     logs.mkdir(parents=True, exist_ok=True)
 
     # resume: finished runs (same config hash) are skipped here, without starting a process for them
-    report.done, todo = finished_runs(specs, out_dir, rerun, line, store=_store(cache_kw))
+    report.done, todo = finished_runs(specs, out_dir, rerun, line, store=_store(cache_kw), objects=objects)
     n_skipped = len(report.done)
     progress.grid_start(len(specs), skipped=n_skipped)
 
