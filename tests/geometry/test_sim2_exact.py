@@ -31,6 +31,8 @@ def _cases(n_cases: int):
     for i in range(n_cases):
         n = int(rng.integers(2, 13))
         s = rng.normal(size=(n, 2)) * rng.choice([1e-3, 1.0, 30.0])
+        if i % 5 == 0 and n > 3:   # coincident source points: their pairs are skipped
+            s[1] = s[0]
         kind = i % 4
         if kind == 0:     # a similarity plus noise
             phi, k = rng.uniform(-np.pi, np.pi), rng.uniform(0.1, 5)
@@ -65,6 +67,8 @@ def test_lmeds_scores_with_numpys_median():
         pairs = np.array(list(combinations(range(n), 2)))
         zs, zd = s[:, 0] + 1j * s[:, 1], d[:, 0] + 1j * d[:, 1]
         ds = zs[pairs[:, 1]] - zs[pairs[:, 0]]
+        ok = np.abs(ds) > 1e-12
+        pairs, ds = pairs[ok], ds[ok]
         a = (zd[pairs[:, 1]] - zd[pairs[:, 0]]) / ds
         t = zd[pairs[:, 0]] - a * zs[pairs[:, 0]]
         res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2

@@ -93,7 +93,7 @@ def _umeyama(s: NDArray[np.float64], d: NDArray[np.float64]) -> Sim2:
 
 
 _CHI2_2_MEDIAN = 2.0 * np.log(2.0)
-_PAIRS: dict[int, NDArray[np.int64]] = {}
+_PAIRS: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
 
 
 def _row_median(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -110,12 +110,15 @@ def _row_median(a: NDArray[np.float64]) -> NDArray[np.float64]:
     return (p[:, h - 1] + p[:, h]) / 2.0
 
 
-def _all_pairs(n: int) -> NDArray[np.int64]:
-    """Every index pair ``(i < j)`` of ``n`` points in ``combinations`` order (memoised, read-only)."""
+def _all_pairs(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The first and second indices of every pair ``(i < j)`` of ``n`` points in ``combinations`` order, as two
+    contiguous arrays (memoised, read-only)."""
     pairs = _PAIRS.get(n)
     if pairs is None:
-        pairs = _PAIRS[n] = np.array(list(combinations(range(n), 2)))
-        pairs.flags.writeable = False
+        both = np.array(list(combinations(range(n), 2)))
+        pairs = _PAIRS[n] = (np.ascontiguousarray(both[:, 0]), np.ascontiguousarray(both[:, 1]))
+        for a in pairs:
+            a.flags.writeable = False
     return pairs
 
 
@@ -156,21 +159,22 @@ def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int =
         return _umeyama(s, d), np.ones(2, dtype=bool)
     n_pairs = n * (n - 1) // 2
     if n_pairs <= max(max_subsets, 45):
-        pairs = _all_pairs(n)
+        i, j = _all_pairs(n)
     else:
         gen = rng if rng is not None else np.random.default_rng(0)
         i = gen.integers(0, n, size=max_subsets)
         j = (i + gen.integers(1, n, size=max_subsets)) % n
-        pairs = np.stack([i, j], axis=1)
     zs = s[:, 0] + 1j * s[:, 1]
     zd = d[:, 0] + 1j * d[:, 1]
-    ds = zs[pairs[:, 1]] - zs[pairs[:, 0]]
+    ds = zs[j] - zs[i]
     ok = np.abs(ds) > 1e-12
-    if not np.any(ok):
-        raise DegenerateAlignment("all source points coincide")
-    pairs, ds = pairs[ok], ds[ok]
-    a = (zd[pairs[:, 1]] - zd[pairs[:, 0]]) / ds  # scale · e^{iφ}
-    t = zd[pairs[:, 0]] - a * zs[pairs[:, 0]]
+    if not ok.all():   # pairs of coincident source points determine nothing
+        if not ok.any():
+            raise DegenerateAlignment("all source points coincide")
+        i, j, ds = i[ok], j[ok], ds[ok]
+    zs_i = zs[i]
+    a = (zd[j] - zd[i]) / ds  # scale · e^{iφ}
+    t = zd[i] - a * zs_i
     res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2
     med = _row_median(res2)
     best = int(np.argmin(med))

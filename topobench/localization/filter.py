@@ -72,6 +72,8 @@ def select_references(cand_desc: NDArray[np.floating], q: NDArray[np.float32], k
     sel = [first]
     if k <= 1:
         return sel
+    if len(c) <= _FEW_CANDIDATES:
+        return _select_few(c, first, k, d_min, d_max)
     delta = 1.0 - c @ c[first]
     taken = np.zeros(len(c), bool)
     taken[first] = True
@@ -85,6 +87,36 @@ def select_references(cand_desc: NDArray[np.floating], q: NDArray[np.float32], k
             break
         taken[i] = True
         delta = np.minimum(delta, 1.0 - c @ c[i])
+    return sel
+
+
+#: up to this many candidates (ours' usual case: one or two places' representatives) the selection's bookkeeping
+#: runs on Python floats, fewer calls than numpy's per-iteration array passes (measured crossover ≈ 100)
+_FEW_CANDIDATES = 64
+
+
+def _select_few(c: NDArray[np.float64], first: int, k: int, d_min: float, d_max: float) -> list[int]:
+    """The loop of :func:`select_references` on lists: the same matrix-vector products (numpy's), ``1 − ·``,
+    band test, first minimum and ``np.minimum``'s NaN-propagating ``a if a ≤ b or a ≠ a else b``; hence the
+    same selection."""
+    delta = (1.0 - c @ c[first]).tolist()
+    n = len(delta)
+    taken = [False] * n
+    taken[first] = True
+    sel = [first]
+    while True:
+        best, i = 0.0, -1
+        for j in range(n):
+            dj = delta[j]
+            if not taken[j] and d_min <= dj <= d_max and (i < 0 or dj < best):
+                best, i = dj, j
+        if i < 0:
+            break
+        sel.append(i)
+        if len(sel) >= k:
+            break
+        taken[i] = True
+        delta = [a if a <= b or a != a else b for a, b in zip(delta, (1.0 - c @ c[i]).tolist(), strict=True)]
     return sel
 
 
