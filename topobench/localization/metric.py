@@ -28,9 +28,8 @@ def planar_poses(c2w: NDArray[np.float64]) -> NDArray[np.float64]:
     if not np.all(np.isfinite(T[0])):
         raise DegenerateAlignment("the first (query) pose is not finite")
     R0, t0 = T[0, :3, :3], T[0, :3, 3]
-    rel_R = np.einsum("ji,njk->nik", R0, T[:, :3, :3])           # R0ᵀ R_i
+    f = np.einsum("ji,nj->ni", R0, T[:, :3, 2])                   # (R0ᵀ R_i)[:, 2]: the forward axis
     rel_t = np.einsum("ji,nj->ni", R0, T[:, :3, 3] - t0)          # R0ᵀ (t_i − t0)
-    f = rel_R[:, :, 2]
     return np.stack([rel_t[:, 2], -rel_t[:, 0], np.arctan2(-f[:, 0], f[:, 2])], axis=1)
 
 
