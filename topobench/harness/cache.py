@@ -101,6 +101,26 @@ def hash_bytes(data: bytes) -> str:
 _NPY_HEADER = re.compile(r"^\{'descr': '([<>|=][A-Za-z]\d*)', 'fortran_order': False, 'shape': \(([\d, ]*)\), \}\s*$")
 
 
+_HEADERS: dict[bytes, tuple[np.dtype, tuple[int, ...]] | None] = {}
+
+
+def _npy_header(header: bytes) -> tuple[np.dtype, tuple[int, ...]] | None:
+    """(dtype, shape) of an ``.npy`` header in the plain layout ``np.save`` writes, else None; memoised (the
+    FF3D cache's entries repeat a handful of headers)."""
+    if header in _HEADERS:
+        return _HEADERS[header]
+    m = _NPY_HEADER.match(header.decode("latin1"))
+    parsed = None
+    if m is not None:
+        dtype = np.dtype(m.group(1))
+        if not dtype.hasobject:
+            parsed = dtype, tuple(int(v) for v in m.group(2).replace(" ", "").split(",") if v)
+    if len(_HEADERS) > 4096:
+        _HEADERS.clear()
+    _HEADERS[header] = parsed
+    return parsed
+
+
 def _read_npz(blob: bytes) -> dict[str, np.ndarray] | None:
     """The arrays of an ``np.savez`` archive (stored, not compressed; CRC-checked), read without ``zipfile`` and
     ``ast`` (an FF3D cache hit per frame: 0.26 → ~0.03 ms). Anything else in the archive (compression, a data
@@ -126,13 +146,10 @@ def _read_npz(blob: bytes) -> dict[str, np.ndarray] | None:
             return None
         off = 10 if data[6] == 1 else 12
         hl = struct.unpack_from("<H" if data[6] == 1 else "<I", data, 8)[0]
-        m = _NPY_HEADER.match(data[off:off + hl].decode("latin1"))
-        if m is None:
+        parsed = _npy_header(data[off:off + hl])
+        if parsed is None:
             return None
-        dtype = np.dtype(m.group(1))
-        if dtype.hasobject:
-            return None
-        shape = tuple(int(v) for v in m.group(2).replace(" ", "").split(",") if v)
+        dtype, shape = parsed
         arr = np.frombuffer(data, dtype, offset=off + hl, count=math.prod(shape)).reshape(shape)
         out[name[:-4]] = arr.copy()       # writable, as np.load's
         pos = start + csize
