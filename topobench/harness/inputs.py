@@ -31,9 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from topobench.harness.integrity import file_sha256
 from topobench.harness.specs import Sequence, key_of
 
-__all__ = ["dataset_digest", "input_changes", "prefill_image_hashes", "weights_hashes"]
+__all__ = ["dataset_digest", "input_changes", "prefill_image_hashes", "weights_hashes", "image_hash", "frame_key",
+           "frame_keys"]
 
 _DIGEST = re.compile(r"[0-9a-f]{16,}(\+[0-9a-f]{16,})*")
 #: fingerprint entries that name where data lies, not what it is (moving the data keeps the inputs)
@@ -62,9 +64,26 @@ def prefill_image_hashes(paths: Iterable[Path], stamps: Path | None) -> None:
         I.verified_hashes(Path(d), names, stamp=stamp)
 
 
-def _sequence_digest(seq: Sequence) -> str:
-    from topobench.harness.runner import frame_keys
+def image_hash(path: Path) -> str:
+    """sha256 of an image file, memoised by (path, size, mtime, ctime, inode) within the process; a dataset
+    that verified its images on load (:mod:`topobench.harness.integrity`) has filled the memo already."""
+    return file_sha256(path)
 
+
+def frame_key(path: Path, transform: str = "") -> str:
+    """Content key of one image: its file's hash, plus the sequence's ``image_transform`` (how ``load_image``
+    turns a file into pixels, e.g. RobotCar's demosaicing + undistortion LUT) when it has one."""
+    key = image_hash(path)
+    return f"{key}|{transform}" if transform else key
+
+
+def frame_keys(seq: Sequence) -> list[str]:
+    """Content keys of a sequence's images (:func:`frame_key` of each frame)."""
+    transform = getattr(seq, "image_transform", "")
+    return [frame_key(f.image_path, transform) for f in seq.frames]
+
+
+def _sequence_digest(seq: Sequence) -> str:
     h = hashlib.sha256()
     for arr in (np.array([f.timestamp for f in seq.frames], np.float64), seq.poses,
                 np.array([f.odometry for f in seq.frames], np.float64).reshape(-1, 3),

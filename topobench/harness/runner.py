@@ -24,8 +24,7 @@ from topobench.harness.cached import CachedFF3D
 from topobench.harness.config import config_hash, resolve
 from topobench.harness.errors import UserError
 from topobench.harness.imagekeys import ImageKeys, LazyQueryFrame
-from topobench.harness.inputs import dataset_digest
-from topobench.harness.integrity import file_sha256
+from topobench.harness.inputs import dataset_digest, frame_key, frame_keys, image_hash  # noqa: F401 - re-exported
 from topobench.harness.metrics import pose_errors, summarize
 from topobench.harness.registry import Registry, get_registry
 from topobench.harness.results import RunResult, find_existing, make_run, read_result, write_result
@@ -58,25 +57,6 @@ class RunSpec:
     def label(self) -> str:
         seed = "det" if self.seed is None else f"seed {self.seed}"
         return f"{self.method} / {self.descriptor} / {self.ff3d or '-'} / {self.dataset}:{self.query} / {seed}"
-
-
-def image_hash(path: Path) -> str:
-    """sha256 of an image file, memoised by (path, size, mtime, ctime, inode) within the process; a dataset
-    that verified its images on load (:mod:`topobench.harness.integrity`) has filled the memo already."""
-    return file_sha256(path)
-
-
-def frame_key(path: Path, transform: str = "") -> str:
-    """Content key of one image: its file's hash, plus the sequence's ``image_transform`` (how ``load_image``
-    turns a file into pixels, e.g. RobotCar's demosaicing + undistortion LUT) when it has one."""
-    key = image_hash(path)
-    return f"{key}|{transform}" if transform else key
-
-
-def frame_keys(seq: Sequence) -> list[str]:
-    """Content keys of a sequence's images (:func:`frame_key` of each frame)."""
-    transform = getattr(seq, "image_transform", "")
-    return [frame_key(f.image_path, transform) for f in seq.frames]
 
 
 def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, batch: int = 32,
