@@ -76,6 +76,12 @@ def test_changed_odometry_recomputes_the_run_through_the_worker_pool(bench, cold
     proc = _cold_run(bench, cold, out, workers=2)
     assert f"1 {RECOMPUTED}" in proc.stderr, proc.stderr
     assert result_of(out)["provenance"]["inputs"]["dataset"] != first["provenance"]["inputs"]["dataset"]
+    # recomputed from the new poses, map included (the map's cache key covers them): what a fresh cache gives
+    fresh = bench(*COLD_RUN, "--data-root", cold, "--workers", 2, "--out", tmp_path / "fresh",
+                  "--cache-dir", tmp_path / "fresh-cache")
+    assert fresh.returncode == 0, fresh.stderr[-3000:]
+    assert result_of(out)["metrics"] == result_of(tmp_path / "fresh")["metrics"]
+    assert len(list((tmp_path / "cache" / "maps").glob("*/*"))) == 2       # the old map and the new one
     proc = _cold_run(bench, cold, out, workers=2)   # and now it matches again
     assert "1 run(s) already finished" in proc.stderr and RECOMPUTED not in proc.stderr
 

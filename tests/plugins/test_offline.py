@@ -80,6 +80,24 @@ def test_effnet_missing_weights_is_a_clear_error(tmp_path, registry):
     assert status({"weights": str(tmp_path / "nope.pth")}).startswith("needs weights")
 
 
+def test_effnet_custom_weights_are_named_by_their_content(tmp_path, registry):
+    """``weights=PATH``: the fingerprint (every descriptor cache key) names the file's sha256 before the model
+    loads, so a file replaced at the same path is another key, not a stale cache hit."""
+    import hashlib
+    import os
+
+    path = tmp_path / "w.pth"
+    path.write_bytes(b"first checkpoint")
+    d = registry.create("descriptor", "effnet-gem", weights=str(path))
+    assert d.fingerprint["weights_sha256"] == hashlib.sha256(b"first checkpoint").hexdigest()
+    path.write_bytes(b"other checkpoint, same path")
+    os.utime(path, ns=(1, 10**18))               # a new stat signature whatever the clock's resolution
+    d2 = registry.create("descriptor", "effnet-gem", weights=str(path))
+    assert d2.fingerprint["weights_sha256"] == hashlib.sha256(b"other checkpoint, same path").hexdigest()
+    missing = registry.create("descriptor", "effnet-gem", weights=str(tmp_path / "nope.pth"))
+    assert missing.fingerprint["weights_sha256"] == str(tmp_path / "nope.pth")
+
+
 @pytest.mark.parametrize("robust", ["usac", "ransac"])
 def test_opencv_sfm_conformance(views, registry, robust):
     images, poses, K = views

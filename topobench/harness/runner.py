@@ -318,7 +318,9 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
 
     # what the run reads of its dataset (recorded for resume); this also makes every image's hash known
     # from the stamp files at a stat each, so the content keys below cost no second read of the images
-    inputs = {"dataset": dataset_digest(map_seqs, query if not map_only else None, stamp_dir(cache))}
+    digests: dict[int, str] = {}
+    map_inputs = dataset_digest(map_seqs, None, stamp_dir(cache), digests)   # the map's own, for its cache key
+    inputs = {"dataset": dataset_digest(map_seqs, query if not map_only else None, stamp_dir(cache), digests)}
     fit_descriptor(descriptor, map_seqs, cache)
     t0 = time.perf_counter()
     map_desc = np.concatenate([compute_descriptors(descriptor, s, cache, progress=progress) for s in map_seqs])
@@ -334,7 +336,10 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
                      ff3d.fingerprint if ff3d is not None else None, dataset.fingerprint,
                      [k for s in map_seqs for k in frame_keys(s)],
-                     hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest())
+                     hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest(),
+                     # poses, odometry, timestamps, intrinsics of the map sequences: a corrected pose file
+                     # under the same images is another map (the image keys above do not see it)
+                     map_inputs)
     t0 = time.perf_counter()
 
     def build() -> Path:
