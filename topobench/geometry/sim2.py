@@ -172,9 +172,8 @@ def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int =
         if not ok.any():
             raise DegenerateAlignment("all source points coincide")
         i, j, ds = i[ok], j[ok], ds[ok]
-    zs_i = zs[i]
     a = (zd[j] - zd[i]) / ds  # scale · e^{iφ}
-    t = zd[i] - a * zs_i
+    t = zd[i] - a * zs[i]
     res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2
     med = _row_median(res2)
     best = int(np.argmin(med))

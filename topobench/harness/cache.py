@@ -170,13 +170,17 @@ class Cache(ArtifactStore):
         self.misses = 0
 
     def _path(self, kind: str, key: str, suffix: str = ".npz") -> Path:
-        return self.root / kind / key[:2] / f"{key}{suffix}"
+        return Path(self._path_str(kind, key, suffix))
+
+    def _path_str(self, kind: str, key: str, suffix: str = ".npz") -> str:
+        """:meth:`_path` as a string (no pathlib on an FF3D cache hit, one per frame)."""
+        return os.path.join(os.fspath(self.root), kind, key[:2], f"{key}{suffix}")
 
     # ------------------------------------------------------------------------------------------ arrays
     def get_arrays(self, kind: str, key: str) -> dict[str, np.ndarray] | None:
         if not self.enabled or self.overwrite:
             return None
-        path = os.path.join(os.fspath(self.root), kind, key[:2], f"{key}.npz")   # = _path(kind, key), without pathlib
+        path = self._path_str(kind, key)
         try:
             with open(path, "rb", buffering=0) as fh:
                 blob = fh.readall()

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from topobench.harness.integrity import json_dict
 from topobench.harness.specs import QueryFrame
 
 __all__ = ["ImageKeys", "LazyQueryFrame", "pixel_hash", "KIND"]
@@ -60,14 +61,7 @@ class ImageKeys:
     def _load(self, shard: str) -> dict[str, list]:
         got = self._shards.get(shard)
         if got is None:
-            got = {}
-            if self.read:
-                try:
-                    data = json.loads(self._path(shard).read_text())
-                    if isinstance(data, dict):
-                        got = data
-                except (OSError, ValueError, RecursionError):
-                    pass
+            got = json_dict(self._path(shard)) if self.read else {}
             self._shards[shard] = got
         return got
 
@@ -126,12 +120,7 @@ class ImageKeys:
             path = self._path(shard)
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                try:
-                    stored = json.loads(path.read_text())
-                    if not isinstance(stored, dict):
-                        stored = {}
-                except (OSError, ValueError, RecursionError):
-                    stored = {}
+                stored = json_dict(path)
                 stored.update(entries)
                 fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
                 with os.fdopen(fd, "w") as fh:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from topobench.harness.integrity import file_sha256
+from topobench.harness.integrity import file_sha256, is_memoised, verified_hashes
 from topobench.harness.specs import Sequence, key_of
 
 __all__ = ["dataset_digest", "input_changes", "prefill_image_hashes", "weights_hashes", "image_hash", "frame_key",
@@ -47,21 +47,18 @@ def prefill_image_hashes(paths: Iterable[Path], stamps: Path | None) -> None:
     (:func:`~topobench.harness.integrity.file_sha256`) at the cost of a ``stat`` each: files the memo lacks
     are looked up by stat signature in per-directory stamp files under ``stamps`` (hashed and recorded there
     when missing or changed; ``None``: hashed in the process only)."""
-    from topobench.harness import integrity as I
-
     missing: dict[str, list[str]] = {}
     for p in paths:
-        s = os.fspath(p)
-        if (s, *I._sig(os.stat(s))) not in I._MEMO:
-            d, name = os.path.split(s)
+        if not is_memoised(p):
+            d, name = os.path.split(os.fspath(p))
             missing.setdefault(d, []).append(name)
     for d, names in missing.items():
         if stamps is None:
             for n in names:
-                I.file_sha256(os.path.join(d, n))
+                file_sha256(os.path.join(d, n))
             continue
         stamp = Path(stamps) / (hashlib.sha256(os.path.realpath(d).encode()).hexdigest()[:32] + ".json")
-        I.verified_hashes(Path(d), names, stamp=stamp)
+        verified_hashes(Path(d), names, stamp=stamp)
 
 
 def image_hash(path: Path) -> str:

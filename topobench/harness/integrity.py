@@ -26,7 +26,7 @@ def hash_file(path: str | os.PathLike[str]) -> str:
             h.update(chunk)
     return h.hexdigest()
 
-__all__ = ["file_sha256", "verified_hashes", "STAMP_NAME", "code_sha256"]
+__all__ = ["file_sha256", "is_memoised", "json_dict", "verified_hashes", "STAMP_NAME", "code_sha256"]
 
 STAMP_NAME = ".sha256-stamp.json"
 
@@ -35,6 +35,22 @@ _MEMO: dict[tuple[str, int, int, int, int], str] = {}
 
 def _sig(st: os.stat_result) -> tuple[int, int, int, int]:
     return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
+
+
+def json_dict(path: str | os.PathLike[str]) -> dict:
+    """The JSON object stored at ``path``; an empty dict when the file is missing, unreadable, not JSON or
+    not an object (a stamp or manifest shard is then rebuilt)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError, RecursionError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def is_memoised(path: str | os.PathLike[str]) -> bool:
+    """Whether :func:`file_sha256` knows ``path`` at its current stat signature (costs one ``stat``)."""
+    p = os.fspath(path)
+    return (p, *_sig(os.stat(p))) in _MEMO
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
@@ -58,12 +74,7 @@ def verified_hashes(root: Path, rels: Iterable[str], stamp: Path | None = None
     root = Path(root)
     elsewhere = stamp is not None
     stamp_path = Path(stamp) if stamp is not None else root / STAMP_NAME
-    try:
-        stamp = json.loads(stamp_path.read_text())
-        if not isinstance(stamp, dict):
-            stamp = {}
-    except (OSError, ValueError, RecursionError):
-        stamp = {}
+    stamp = json_dict(stamp_path)
     hashes: dict[str, str] = {}
     previous: dict[str, str] = {}
     changed = False

@@ -116,15 +116,16 @@ def _query_frames(seq: Sequence, descriptors: np.ndarray, stride: int, keys: Ima
     acc = se2.identity()
     transform = getattr(seq, "image_transform", "")
     for i, f in enumerate(seq.frames):
-        if odometry is None:
+        if odometry is not None:
+            u = odometry[i].copy()
+        else:   # the increments since the last yielded frame, one composition each
             acc = se2.compose(acc, f.odometry) if i else se2.identity()
             if i % stride:
                 continue
+            u, acc = acc, se2.identity()
         source = frame_key(f.image_path, transform)
         lazy = LazyImage(source, f.load_image, keys.shape(source) if keys is not None else None)
-        u = acc.copy() if odometry is None else odometry[i].copy()
         yield LazyQueryFrame(f.index, f.timestamp, lazy, u, seq.intrinsics, descriptors[i])
-        acc = se2.identity()
 
 
 def _timed(stream: Iterator[QueryFrame], timer: StageTimer, stage: str) -> Iterator[QueryFrame]:
