@@ -36,7 +36,7 @@ fi
 # config.json (VGGT, π³, π³-X, ZipMap) — the others are skipped with the reason
 python - <<'PY' > "$OUT/hub-plan.txt"
 import importlib.util
-from topobench.harness.registry import get_registry
+from topobench.harness.host.registry import get_registry
 from topobench.plugins.ff3d.catalog import HUB_PRESETS
 reg = get_registry()
 for p, preset in HUB_PRESETS.items():
@@ -71,7 +71,7 @@ python - <<'PY' | tee "$OUT/effnet-gem-cuda.txt" || rc=1
 import time
 import numpy as np
 import torch
-from topobench.harness.registry import get_registry
+from topobench.harness.host.registry import get_registry
 from topobench.testing import rendered_view_set
 
 images = rendered_view_set(16)[0]

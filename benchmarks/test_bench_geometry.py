@@ -3,7 +3,7 @@
 import numpy as np
 
 from topobench.geometry import Sim2, se2, sim2
-from topobench.harness.metrics import auc
+from topobench.metrics import auc
 
 
 def _corr(n=10, seed=0):

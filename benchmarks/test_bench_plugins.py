@@ -4,7 +4,7 @@ empty feature cache; warm: the references' features cached, as in a run where re
 import numpy as np
 import pytest
 
-from topobench.harness.registry import build_registry
+from topobench.harness.host.registry import build_registry
 from topobench.testing import rendered_view_set
 
 

@@ -14,10 +14,10 @@ import time
 import numpy as np
 
 from topobench.geometry import DegenerateAlignment, se2
-from topobench.harness.cache import Cache
-from topobench.harness.registry import get_registry
-from topobench.harness.runner import compute_descriptors, fit_descriptor
+from topobench.harness.host.registry import get_registry
+from topobench.harness.running.runner import compute_descriptors, fit_descriptor
 from topobench.harness.specs import FF3DFailure, FF3DOutput
+from topobench.harness.store.cache import Cache
 from topobench.localization.metric import align_query, planar_poses
 
 

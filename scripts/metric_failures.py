@@ -15,7 +15,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-from topobench.harness.results import iter_results
+from topobench.harness.store.results import iter_results
 
 CAUSES = ("ok", "too few references", "registration failure", "degenerate alignment", "other")
 

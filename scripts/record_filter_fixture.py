@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from topobench.harness.cache import Cache
-from topobench.harness.runner import RunSpec, execute_run, map_dir_of
+from topobench.harness.running.runner import RunSpec, execute_run, map_dir_of
+from topobench.harness.store.cache import Cache
 from topobench.plugins.methods.ours import Ours, TopoMap
 
 
@@ -74,7 +74,7 @@ def main() -> None:
     meta = {"dataset": args.dataset, "descriptor": args.descriptor, "ff3d": args.ff3d, "query": args.query,
             "seed": args.seed, "filter": cfg["filter"], "references": cfg["references"], "map": m.meta,
             "n_frames": len(rec["odometry"]), "n_descriptors": n_desc, "auc": result.metrics["auc"]}
-    from topobench.harness.registry import get_registry
+    from topobench.harness.host.registry import get_registry
 
     ds = get_registry().create("dataset", args.dataset)
     arrays = {

@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from topobench.harness.cache import Cache
-from topobench.harness.registry import build_registry
-from topobench.harness.runner import RunSpec, execute_run
+from topobench.harness.host.registry import build_registry
+from topobench.harness.running.runner import RunSpec, execute_run
 from topobench.harness.specs import Dataset, FF3DFailure, FF3DModel, Sequence
+from topobench.harness.store.cache import Cache
 
 
 class AlwaysFails(FF3DModel):

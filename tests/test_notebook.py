@@ -10,7 +10,7 @@ import topobench
 from tests.conftest import ROOT
 from tests.leaderboard.test_reports import _errors, _write
 from topobench.harness.errors import UserError
-from topobench.harness.results import iter_results
+from topobench.harness.store.results import iter_results
 
 
 @pytest.fixture

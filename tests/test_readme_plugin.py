@@ -88,7 +88,7 @@ def test_bench_run_uses_the_readme_plugin_or_names_its_missing_file(plugin, tmp_
     mod.make_weights(weights / "tinyproj" / "tinyproj-768x128.npy")
     done = run_bench(*args, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
-    from topobench.harness.results import iter_results
+    from topobench.harness.store.results import iter_results
 
     (run,) = list(iter_results(tmp_path / "r"))
     assert run.run["descriptor"] == "tinyproj" and run.provenance["plugins"]["descriptor"]["weights_sha256"] == \

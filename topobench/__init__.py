@@ -5,14 +5,14 @@ only by the plugin or command that needs them.
 """
 
 from topobench._version import __version__
-from topobench.harness.hookspecs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
+from topobench.harness.host.hookspecs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
 
 __all__ = ["hookimpl", "__version__", "load_results", "load_frames", "run_grid", "GridOptions", "GridReport"]
 
 #: lazily imported public names → their module
 _LAZY = {"load_results": "topobench.notebook", "load_frames": "topobench.notebook",
-         "run_grid": "topobench.harness.api", "GridOptions": "topobench.harness.api",
-         "GridReport": "topobench.harness.api"}
+         "run_grid": "topobench.harness.running.api", "GridOptions": "topobench.harness.running.api",
+         "GridReport": "topobench.harness.running.api"}
 
 
 def __getattr__(name: str):

@@ -4,7 +4,7 @@
 >>> runs = topobench.load_results("results/", where={"method": "ours"})   # one row per run
 >>> frames = topobench.load_frames("results/", where={"query": "night", "seed": 0})   # one row per frame
 
-Both read through :func:`topobench.harness.results.iter_results` (the validated result store) and the
+Both read through :func:`topobench.harness.store.results.iter_results` (the validated result store) and the
 leaderboard's :func:`~topobench.leaderboard.table.results_frame`, so a DataFrame has exactly the fields that
 ``bench leaderboard --where`` and ``bench plot --where`` filter on.
 """
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Union
 if TYPE_CHECKING:
     import pandas as pd
 
-    from topobench.harness.results import RunResult
+    from topobench.harness.store.results import RunResult
 
 __all__ = ["load_results", "load_frames", "select_runs", "RUN_KEYS"]
 
@@ -68,7 +68,7 @@ def select_runs(runs: Iterable[RunResult], where: Mapping[str, Any] | None = Non
 
 def _runs(path: Paths, where: Mapping[str, Any] | None) -> list[RunResult]:
     from topobench.harness.errors import UserError
-    from topobench.harness.results import iter_results
+    from topobench.harness.store.results import iter_results
 
     paths = _paths(path)
     runs = [r for r in iter_results(*paths) if r.status == "ok"]

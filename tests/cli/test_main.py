@@ -137,7 +137,7 @@ def test_the_parser_calls_the_hook_once_per_plugin(tmp_path, monkeypatch):
     import warnings
 
     from topobench.cli import build_parser
-    from topobench.harness import registry as R
+    from topobench.harness.host import registry as R
 
     site = tmp_path / "site"
     _write_dist(site, "helloplug2", COMMAND_PLUGIN.replace('"hello"', '"hello2"'))

@@ -4,7 +4,7 @@ import json
 import sys
 
 from tests.conftest import run_bench, run_on_pty
-from topobench.harness.plugins_view import MAX_WIDTH, render_table, short_status, table_width
+from topobench.harness.commands.plugins_view import MAX_WIDTH, render_table, short_status, table_width
 
 STATUSES = {"ready", "needs weights", "needs package", "needs data"}
 

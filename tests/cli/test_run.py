@@ -6,7 +6,7 @@ import numpy as np
 
 from tests.cli.conftest import TINY
 from tests.conftest import run_bench
-from topobench.harness.results import iter_results
+from topobench.harness.store.results import iter_results
 
 
 def test_bench_run_writes_valid_results_and_prints_leaderboard(tiny_results):

@@ -15,7 +15,7 @@ from tests.datasets.fixtures import (
 from topobench.datasets.robotcar import RobotCarDataset, demosaic_gbrg, read_pose_csv
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
-from topobench.harness.runner import query_stream
+from topobench.harness.running.runner import query_stream
 
 A, B = "2015-03-03-11-31-36", "2015-08-12-15-04-18"
 

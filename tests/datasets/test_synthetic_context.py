@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 
 from topobench.datasets.synthetic import dataset as D
-from topobench.harness.cache import Cache
 from topobench.harness.errors import UserError
 from topobench.harness.specs import ArtifactStore, PluginContext, default_cache_dir
+from topobench.harness.store.cache import Cache
 
 SMALL = {"route_fraction": 0.12, "width": 64, "height": 48}
 

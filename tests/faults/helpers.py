@@ -33,7 +33,7 @@ def late_writer(path: str, delay: float, disarm: bool, parent: int) -> None:
     that only the parent-pid poll can end it. Writes ``path`` after ``delay`` seconds if still alive."""
     import ctypes
 
-    from topobench.harness.lifecycle import child_setup
+    from topobench.harness.running.lifecycle import child_setup
 
     child_setup(parent, poll=0.2)
     if disarm:

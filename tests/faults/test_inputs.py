@@ -16,7 +16,7 @@ import pytest
 
 from tests.conftest import run_bench
 from tests.faults.conftest import FAST_RUN, frames_of, no_traceback
-from topobench.harness.cache import Cache
+from topobench.harness.store.cache import Cache
 
 
 def _night(world: Path) -> list[Path]:
@@ -47,19 +47,21 @@ def test_a_tampered_world_is_regenerated_and_the_result_is_right(baseline, world
 
 
 def test_verification_names_the_changed_file_and_uses_the_stamp(world, private_world, monkeypatch):
+    from topobench import hashing
     from topobench.datasets.synthetic.dataset import verify_world
-    from topobench.harness import integrity
+    from topobench.harness.store.cache import Cache
 
     target = private_world / world.name
-    assert verify_world(target)[0] is None       # stamps every image
+    store = Cache(private_world / "cache")       # the store a run binds the dataset to
+    assert verify_world(target, store)[0] is None       # stamps every image
     calls = []
-    real = integrity.hash_file
-    monkeypatch.setattr(integrity, "hash_file", lambda p: calls.append(p) or real(p))
-    integrity._MEMO.clear()
-    assert verify_world(target)[0] is None and calls == []   # second check: stat only, nothing re-read
+    real = hashing.hash_file
+    monkeypatch.setattr(hashing, "hash_file", lambda p: calls.append(p) or real(p))
+    hashing._MEMO.clear()
+    assert verify_world(target, store)[0] is None and calls == []   # second check: stat only, nothing re-read
     imgs = _night(target)
     shutil.copyfile(imgs[-1], imgs[2])
-    problem, _ = verify_world(target)
+    problem, _ = verify_world(target, store)
     assert problem is not None and f"night/{imgs[2].name}" in problem and len(calls) == 1
 
 
@@ -118,9 +120,9 @@ def test_a_corrupt_cache_entry_heals_and_is_reported_once(baseline, cache_root, 
                     (entry / ".files.json").unlink(missing_ok=True)
     elif kind == "descriptors":   # exactly the night query's descriptors of the baseline run
         from topobench.datasets.synthetic.dataset import SyntheticDataset
-        from topobench.harness.cache import key_of
-        from topobench.harness.registry import get_registry
-        from topobench.harness.runner import frame_keys
+        from topobench.harness.host.registry import get_registry
+        from topobench.harness.running.runner import frame_keys
+        from topobench.harness.store.cache import key_of
 
         desc = get_registry().create("descriptor", "effnet-gem")
         night = SyntheticDataset(route_fraction=0.12, width=64, height=48).query("night")
@@ -155,7 +157,7 @@ def test_dir_entry_with_a_same_size_change_is_dropped(tmp_path):
 
 NOCACHE = """
 import os, sys
-from topobench.harness.cache import Cache
+from topobench.harness.store.cache import Cache
 d = Cache(enabled=False).put_dir("maps", "ab" * 32, lambda p: (p / "m.bin").write_bytes(b"x" * 1000))
 print(d, flush=True)
 if sys.argv[1] == "kill":
@@ -164,7 +166,7 @@ if sys.argv[1] == "kill":
 
 
 def test_no_cache_map_directories_are_removed_on_exit_and_after_a_kill(tmp_path, monkeypatch):
-    from topobench.harness.cache import sweep_nocache_dirs
+    from topobench.harness.store.cache import sweep_nocache_dirs
 
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     monkeypatch.setattr(tempfile, "tempdir", None)

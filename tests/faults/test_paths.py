@@ -11,7 +11,7 @@ import pytest
 
 from tests.conftest import run_bench
 from tests.faults.conftest import one_line_error
-from topobench.harness.cache import Cache
+from topobench.harness.store.cache import Cache
 
 UNWRITABLE = "/proc/topobench-no-such-dir"   # not creatable, even by root
 

@@ -17,7 +17,7 @@ import pytest
 from tests.conftest import ROOT, run_bench
 from tests.faults import helpers
 from tests.faults.conftest import FAST_RUN, SMALL, no_traceback
-from topobench.harness.scheduler import _Pool, run_shared_stage
+from topobench.harness.running.scheduler import _Pool, run_shared_stage
 
 
 def _pool(n: int = 2) -> _Pool:
@@ -114,7 +114,7 @@ def test_stale_world_staging_is_removed_and_a_live_one_kept(tmp_path):
 
 
 def test_stale_temporary_result_directories_are_removed(tmp_path):
-    from topobench.harness.lifecycle import STALE_S, sweep_leftovers
+    from topobench.harness.running.lifecycle import STALE_S, sweep_leftovers
 
     stale, fresh = tmp_path / ".tmp-ours_x-abc", tmp_path / ".tmp-ours_y-def"
     stale.mkdir()

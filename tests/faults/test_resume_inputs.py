@@ -15,7 +15,7 @@ import pytest
 from tests.conftest import run_bench
 from tests.datasets.fixtures import write_cold
 from tests.faults.conftest import FAST_RUN, result_of
-from topobench.harness.inputs import input_changes, weights_hashes
+from topobench.harness.running.inputs import input_changes, weights_hashes
 
 COLD_RUN = ["run", "--method", "allom", "--descriptor", "effnet-gem", "--dataset", "cold-aliasing", "--seeds", "0"]
 RECOMPUTED = "run(s) recomputed: their inputs changed since they ran"

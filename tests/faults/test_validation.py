@@ -9,10 +9,10 @@ import pytest
 
 from tests.conftest import run_bench
 from tests.faults.conftest import SMALL, one_line_error
-from topobench.harness.config import DEFAULTS, flatten, resolve
 from topobench.harness.errors import UserError
-from topobench.harness.sweeps import SWEEPS
-from topobench.harness.validate import CORE_SPECS
+from topobench.harness.host.config import DEFAULTS, flatten, resolve
+from topobench.harness.host.validate import CORE_SPECS
+from topobench.harness.studies.sweeps import SWEEPS
 
 
 def _empty(tmp_path) -> None:

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_bench
-from topobench.harness.results import RunResult, iter_results, make_run, write_result
+from topobench.harness.store.results import RunResult, iter_results, make_run, write_result
 from topobench.leaderboard.table import leaderboard, render, results_frame
 
 

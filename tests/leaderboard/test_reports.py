@@ -10,11 +10,11 @@ import pytest
 
 from tests.conftest import run_bench
 from topobench.harness.errors import UserError
-from topobench.harness.metrics import auc, summarize
-from topobench.harness.results import RunResult, iter_results, make_run, write_result
+from topobench.harness.store.results import RunResult, iter_results, make_run, write_result
 from topobench.leaderboard.plots import plot_errors_over_frames, plot_recall, plot_sweep, plot_trajectory, recall_curve
 from topobench.leaderboard.stats import bootstrap_cell
 from topobench.leaderboard.table import leaderboard, matrix, render, render_matrix, results_frame, tolerance_note
+from topobench.metrics import auc, summarize
 
 TOL = {"synthetic-indoor": (0.5, 5.0), "synthetic-outdoor": (5.0, 10.0)}
 

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from topobench.geometry import se2
-from topobench.harness.replay import FilterFixture, default_fixture_path, replay
+from topobench.harness.studies.replay import FilterFixture, default_fixture_path, replay
 from topobench.localization import filter as pf
 from topobench.localization import kernels as K
 from topobench.localization.topomap import PlaceModels, appearance_loglik, place_models

@@ -6,9 +6,9 @@ from types import SimpleNamespace
 import numpy as np
 
 from topobench.geometry import se2
-from topobench.harness.config import resolve
+from topobench.harness.host.config import resolve
+from topobench.harness.running.timing import StageTimer
 from topobench.harness.specs import QueryFrame
-from topobench.harness.timing import StageTimer
 from topobench.localization.images import encode_jpeg
 from topobench.localization.topomap import cluster_places, place_models
 from topobench.plugins.methods.ours import Ours, TopoMap

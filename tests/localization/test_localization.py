@@ -325,8 +325,8 @@ def test_rotation_auto_resolves_per_method():
 def test_declared_choices_equal_the_config_choices():
     """harness/validate's declared choices and harness/config's CHOICES name the same values (one is checked
     before any work, the other by --set parsing)."""
-    from topobench.harness.config import CHOICES
-    from topobench.harness.validate import CORE_SPECS
+    from topobench.harness.host.config import CHOICES
+    from topobench.harness.host.validate import CORE_SPECS
 
     for key, choices in CHOICES.items():
         assert tuple(CORE_SPECS[key].choices) == tuple(choices), key

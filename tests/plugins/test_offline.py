@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from topobench.harness.registry import build_registry
+from topobench.harness.host.registry import build_registry
 from topobench.harness.specs import FF3DFailure
 from topobench.testing import check_descriptor, check_ff3d, rendered_view_set
 

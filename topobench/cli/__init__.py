@@ -2,9 +2,9 @@
 the shared error handling.
 
 Each module of this package has ``add_parser(subparsers)``, which adds its command and sets its handler
-(``func``); the handler calls the library (:func:`topobench.run_grid`, :mod:`topobench.harness.sweeps`,
-:mod:`topobench.harness.aliasing`, :mod:`topobench.harness.outputs`, …) and prints what it returns. Plugins
-add their own commands through the ``topobench_add_commands`` hook.
+(``func``); the handler calls the library (:func:`topobench.run_grid`, :mod:`topobench.harness.studies.sweeps`,
+:mod:`topobench.harness.studies.aliasing`, :mod:`topobench.harness.commands.outputs`, …) and
+prints what it returns. Plugins add their own commands through the ``topobench_add_commands`` hook.
 
 Exit codes: 0 success; 1 a run failed (or an internal error: one line, ``--debug`` for the traceback);
 2 a user error (one line ``bench: error: …``) or a refused file-system operation; 130 interrupted.
@@ -51,7 +51,7 @@ def build_parser(*, plugin_commands: bool = True) -> argparse.ArgumentParser:
     for module in COMMANDS:
         module.add_parser(sub)
     if plugin_commands:
-        from topobench.harness.registry import get_registry
+        from topobench.harness.host.registry import get_registry
 
         get_registry().call_each("topobench_add_commands", subparsers=sub)
     return p
@@ -61,7 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``bench`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    from topobench.harness.lifecycle import install
+    from topobench.harness.running.lifecycle import install
 
     install()
     try:
@@ -80,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("bench: interrupted", file=sys.stderr)
         return 130
     except BaseException as exc:  # noqa: BLE001 - one line for the user; --debug shows the traceback
-        from topobench.harness.lifecycle import interrupted
+        from topobench.harness.running.lifecycle import interrupted
 
         if interrupted():  # a worker died of the same Ctrl-C (a broken pool): the interrupt is what happened
             print("bench: interrupted", file=sys.stderr)

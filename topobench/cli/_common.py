@@ -6,8 +6,8 @@ import argparse
 import sys
 from typing import NoReturn
 
-from topobench.harness.api import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, DEFAULT_METHODS
 from topobench.harness.errors import UserError
+from topobench.harness.running.api import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, DEFAULT_METHODS
 
 __all__ = ["Parser", "DEFAULT_METHODS", "DEFAULT_DESCRIPTOR", "DEFAULT_FF3D", "DEFAULT_DATASET", "to_stderr",
            "Subparsers", "add_grid_flags"]

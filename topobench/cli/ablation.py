@@ -1,4 +1,5 @@
-"""``bench ablation``: one of the paper's sweeps, its table and figure (:func:`topobench.harness.sweeps.run`)."""
+"""``bench ablation``: one of the paper's sweeps, its table and figure
+(:func:`topobench.harness.studies.sweeps.run`)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from topobench.cli._common import (
 
 
 def add_parser(sub: Subparsers) -> None:
-    from topobench.harness.sweeps import names
+    from topobench.harness.studies.sweeps import names
 
     ab = sub.add_parser("ablation", help="a paper sweep (particles, alpha, diversity, descriptor, ff3d; references: "
                         "d_min, not in the paper) + figure",
@@ -32,8 +33,8 @@ def add_parser(sub: Subparsers) -> None:
 
 def cmd_ablation(args: argparse.Namespace) -> int:
     """A paper sweep through the scheduler and caches: its table (markdown) and figure (PNG and SVG)."""
-    from topobench.harness import sweeps
-    from topobench.harness.api import GridOptions
+    from topobench.harness.running.api import GridOptions
+    from topobench.harness.studies import sweeps
 
     result = sweeps.run(args.sweep, args.values, GridOptions.of(args, out="results"), out=args.out,
                         line=to_stderr)

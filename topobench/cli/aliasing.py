@@ -1,4 +1,4 @@
-"""``bench aliasing``: the perceptual-aliasing case study (:func:`topobench.harness.aliasing.study`)."""
+"""``bench aliasing``: the perceptual-aliasing case study (:func:`topobench.harness.studies.aliasing.study`)."""
 
 from __future__ import annotations
 
@@ -33,8 +33,8 @@ def add_parser(sub: C.Subparsers) -> None:
 def cmd_aliasing(args: argparse.Namespace) -> int:
     """The perceptual-aliasing case study (``sec:experiments:pa``): episodes from ground truth and global VPR
     only, then ours and vpr-ff3d on the whole query, compared over the episode window."""
-    from topobench.harness.aliasing import study
-    from topobench.harness.api import GridOptions
+    from topobench.harness.running.api import GridOptions
+    from topobench.harness.studies.aliasing import study
 
     grid = GridOptions.of(args, dataset=args.dataset, query=args.query, out="results")
     res = study(args.dataset, args.query, k=args.k, min_length=args.min_length, max_gap=args.max_gap,

@@ -1,4 +1,4 @@
-"""``bench cache``: inspect or clear the artifact cache (:class:`topobench.harness.cache.Cache`)."""
+"""``bench cache``: inspect or clear the artifact cache (:class:`topobench.harness.store.cache.Cache`)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def cmd_cache(args: argparse.Namespace) -> int:
-    from topobench.harness.cache import Cache
+    from topobench.harness.store.cache import Cache
 
     cache = Cache(Path(args.cache_dir) if args.cache_dir else None)
     if cache.root.exists() and not cache.root.is_dir():

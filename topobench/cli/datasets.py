@@ -1,5 +1,5 @@
 """``bench datasets check``: a dataset's layout, per-sequence counts and problems
-(:func:`topobench.harness.dataset_tools.check_dataset`)."""
+(:func:`topobench.harness.commands.dataset_tools.check_dataset`)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     """Validate a dataset's layout: per sequence its role, frames, time span, trajectory length, problems."""
     from tabulate import tabulate
 
-    from topobench.harness.dataset_tools import check_dataset
+    from topobench.harness.commands.dataset_tools import check_dataset
 
     check = check_dataset(args.dataset, args.set or [], args.data_root)
     print(f"{check.name}: tolerances ({check.tolerances[0]:g} m, {check.tolerances[1]:g}°), "

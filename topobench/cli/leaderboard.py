@@ -1,5 +1,5 @@
 """``bench leaderboard``: stored results in the paper's Table 2 layout
-(:func:`topobench.harness.outputs.leaderboard`)."""
+(:func:`topobench.harness.commands.outputs.leaderboard`)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from topobench.harness.outputs import leaderboard
+    from topobench.harness.commands.outputs import leaderboard
 
     by = [b for b in (args.by or "method").split(",") if b]
     board = leaderboard(args.results, by=by, where=args.where or [], matrix=args.matrix, metric=args.metric,

@@ -1,6 +1,6 @@
 """``bench perf``: latency tools — the FF3D backend call (paper Table 3), the particle-filter step against
 N_p (``fig:particle_count_tradeoff``), the per-frame stage split, and the regression gate against a git
-revision (:mod:`topobench.harness.perf`)."""
+revision (:mod:`topobench.harness.studies.perf`)."""
 
 from __future__ import annotations
 
@@ -77,9 +77,9 @@ def cmd_perf_ff3d(args: argparse.Namespace) -> int:
 
     from tabulate import tabulate
 
-    from topobench.harness.config import parse_sets, resolve
-    from topobench.harness.perf import ff3d_latency
-    from topobench.harness.registry import get_registry
+    from topobench.harness.host.config import parse_sets, resolve
+    from topobench.harness.host.registry import get_registry
+    from topobench.harness.studies.perf import ff3d_latency
     from topobench.testing import rendered_view_set
 
     if args.views < 1 or args.repeat < 1:
@@ -116,7 +116,7 @@ def cmd_perf_filter(args: argparse.Namespace) -> int:
 
     from tabulate import tabulate
 
-    from topobench.harness.perf import filter_latency, machine_description, plot_filter_latency
+    from topobench.harness.studies.perf import filter_latency, machine_description, plot_filter_latency
 
     try:
         counts = [int(v) for v in args.particles.split(",") if v]
@@ -160,10 +160,10 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
 
     from tabulate import tabulate
 
-    from topobench.harness.cache import Cache
-    from topobench.harness.config import parse_sets
-    from topobench.harness.perf import frame_profile, machine_description
-    from topobench.harness.registry import get_registry
+    from topobench.harness.host.config import parse_sets
+    from topobench.harness.host.registry import get_registry
+    from topobench.harness.store.cache import Cache
+    from topobench.harness.studies.perf import frame_profile, machine_description
 
     if args.repeat < 1:
         raise UserError(f"--repeat must be at least 1, got {args.repeat}")
@@ -200,7 +200,7 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
 def cmd_perf_compare(args: argparse.Namespace) -> int:
     from tabulate import tabulate
 
-    from topobench.harness.perf import perf_compare
+    from topobench.harness.studies.perf import perf_compare
 
     res = perf_compare(Path(args.repo), args.base, bench_dir=Path(args.benchmarks) if args.benchmarks else None,
                        threshold=args.threshold, rounds=args.rounds, min_time=args.min_time, select=args.select,

@@ -1,11 +1,11 @@
-"""``bench plot``: figures of stored results, and ours' topometric map (:mod:`topobench.harness.outputs`)."""
+"""``bench plot``: figures of stored results, and ours' topometric map (:mod:`topobench.harness.commands.outputs`)."""
 
 from __future__ import annotations
 
 import argparse
 
 from topobench.cli._common import DEFAULT_DATASET, DEFAULT_DESCRIPTOR, DEFAULT_FF3D, Parser, Subparsers
-from topobench.harness.outputs import PLOTS
+from topobench.harness.commands.outputs import PLOTS
 
 
 def add_parser(sub: Subparsers) -> None:
@@ -33,7 +33,7 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from topobench.harness import outputs
+    from topobench.harness.commands import outputs
 
     if args.plot == "map":
         path = outputs.plot_map(args.output, method=args.method, descriptor=args.descriptor, ff3d=args.ff3d,

@@ -1,5 +1,5 @@
 """``bench plugins``: every registered descriptor, FF3D model, method and dataset
-(:mod:`topobench.harness.plugins_view`)."""
+(:mod:`topobench.harness.commands.plugins_view`)."""
 
 from __future__ import annotations
 
@@ -21,9 +21,9 @@ def add_parser(sub: Subparsers) -> None:
 def cmd_plugins(args: argparse.Namespace) -> int:
     """``bench plugins [NAME] [--kind K] [--format table|json]``: the table fits the terminal (≤ 100 columns);
     NAME gives one plugin's full detail (paths, install hint, licence, weights)."""
-    from topobench.harness import plugins_view as V
-    from topobench.harness.registry import get_registry
-    from topobench.harness.weights_admin import weight_entries
+    from topobench.harness.commands import plugins_view as V
+    from topobench.harness.commands.weights_admin import weight_entries
+    from topobench.harness.host.registry import get_registry
 
     reg = get_registry()
     if args.name:

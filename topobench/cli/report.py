@@ -1,4 +1,5 @@
-"""``bench report``: one static offline HTML page of stored results (:func:`topobench.harness.outputs.report`)."""
+"""``bench report``: one static offline HTML page of stored results
+(:func:`topobench.harness.commands.outputs.report`)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from topobench.harness.outputs import report
+    from topobench.harness.commands.outputs import report
 
     path = report(args.results, args.output, where=args.where or [], title=args.title)
     print(f"wrote {path} (figures in {path.parent / (path.stem + '_files')})")

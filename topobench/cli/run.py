@@ -1,4 +1,4 @@
-"""``bench run``: a grid of localization runs and its leaderboard (:func:`topobench.harness.api.run_grid`)."""
+"""``bench run``: a grid of localization runs and its leaderboard (:func:`topobench.harness.running.api.run_grid`)."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from topobench.harness.api import GridOptions, run_grid
+    from topobench.harness.running.api import GridOptions, run_grid
 
     report = run_grid(GridOptions.of(args))
     if report.config is not None:

@@ -1,5 +1,5 @@
 """``bench weights``: what each registered plugin's weight files are, where they are looked for, verify and fetch
-(``topobench.harness.weights_admin`` iterates the registry, so a third-party plugin's weights appear too)."""
+(``topobench.harness.commands.weights_admin`` iterates the registry, so a third-party plugin's weights appear too)."""
 
 from __future__ import annotations
 
@@ -22,11 +22,11 @@ def add_parser(sub: Subparsers) -> None:
 
 def cmd_weights(args: argparse.Namespace) -> int:
     """``bench weights list`` (what each preset needs, where it looks, found or not), ``verify`` and ``fetch``,
-    for every registered plugin's weight files (``topobench.harness.weights_admin``)."""
+    for every registered plugin's weight files (``topobench.harness.commands.weights_admin``)."""
     from tabulate import tabulate
 
-    from topobench.harness import weights_admin as WA
-    from topobench.harness.registry import get_registry
+    from topobench.harness.commands import weights_admin as WA
+    from topobench.harness.host.registry import get_registry
 
     reg = get_registry()
     presets = args.preset.split(",") if args.preset else None

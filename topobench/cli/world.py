@@ -1,4 +1,5 @@
-"""``bench world preview``: a synthetic world at a glance (:func:`topobench.harness.dataset_tools.preview_world`)."""
+"""``bench world preview``: a synthetic world at a glance
+(:func:`topobench.harness.commands.dataset_tools.preview_world`)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def cmd_world_preview(args: argparse.Namespace) -> int:
-    from topobench.harness.dataset_tools import preview_world
+    from topobench.harness.commands.dataset_tools import preview_world
 
     print(f"wrote {preview_world(args.dataset, args.output, args.set or [])}")
     return 0

@@ -39,6 +39,7 @@ __all__ = [
     "ArtifactStore",
     "PluginContext",
     "default_context",
+    "PluginRegistry",
     "key_of",
     "default_cache_dir",
 ]
@@ -74,7 +75,7 @@ def default_cache_dir() -> Path:
 class Spec:
     """A config key's declared type and range: ``lo``/``hi`` bounds (``None``: unbounded), open or closed, or
     ``choices``; floats must be finite. Plugins declare theirs as ``conf_specs`` (key → Spec), which the
-    harness checks before any work (:mod:`topobench.harness.validate`) and ``--show-config`` prints."""
+    harness checks before any work (:mod:`topobench.harness.host.validate`) and ``--show-config`` prints."""
 
     type: type
     lo: float | None = None
@@ -127,8 +128,10 @@ class Progress(Protocol):
 
 class ArtifactStore:
     """Where a plugin keeps what it generates and reuses (a synthetic world): a directory per ``kind`` under the
-    cache root, and the content check of its files. A run hands its cache (:class:`topobench.harness.cache.Cache`,
-    a subclass; ``--cache-dir``); generated inputs ignore ``--no-cache`` and ``--overwrite``."""
+    cache root, and the content check of its files. A run hands its cache (``topobench.harness.store.cache.Cache``,
+    a subclass that remembers each file's hash by its stat signature across processes, so a check costs one
+    ``stat`` per file); this base class, a plugin's fallback outside a run, reads every file on every check and
+    remembers nothing. Generated inputs ignore ``--no-cache`` and ``--overwrite``."""
 
     def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
         self.root = Path(root) if root is not None else default_cache_dir()
@@ -138,17 +141,20 @@ class ArtifactStore:
         return self.root / kind
 
     def verified_hashes(self, directory: Path, files: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
-        """(each file's sha256 now, those of the previous check) (:mod:`topobench.harness.integrity`); OSError
-        if a file is unreadable."""
-        from topobench.harness.integrity import verified_hashes
-
-        return verified_hashes(directory, files)
+        """(each file's sha256 now, those of the previous check); OSError if a file is unreadable. The base
+        class keeps no previous check, so its second dict is empty."""
+        hashes = {}
+        for rel in files:
+            h = hashlib.sha256()
+            with open(os.path.join(directory, rel), "rb") as fh:
+                for chunk in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(chunk)
+            hashes[rel] = h.hexdigest()
+        return hashes, {}
 
     def forget(self, directory: Path) -> None:
-        """Drop what the checks remember of ``directory`` (it was removed or replaced)."""
-        from topobench.harness.integrity import forget
-
-        forget(directory)
+        """Drop what the checks remember of ``directory`` (it was removed or replaced); the base remembers
+        nothing."""
 
 
 @dataclass(frozen=True)
@@ -161,11 +167,30 @@ class PluginContext:
 
 
 def default_context() -> PluginContext:
-    """The context of a plugin used outside a run (a script, ``bench world preview``): the process's progress
-    printer on stderr and the default cache directory."""
-    from topobench.harness.progress import current
+    """The context of a plugin used outside a run and never bound (a script): no progress, and the default
+    cache directory checked by the plain :class:`ArtifactStore`. The harness binds every dataset it creates
+    (``bench run``, ``bench world preview``, ...) with its progress printer and its cache instead."""
+    return PluginContext(None, ArtifactStore())
 
-    return PluginContext(current(), ArtifactStore())
+
+class PluginRegistry(Protocol):
+    """What a plugin's ``topobench_register(registry)`` hook is handed: the ``add_*`` calls of the harness's
+    registry (``topobench.harness.host.registry.Registry``). ``factory`` is a class, a callable, or a
+    ``"module:attribute"`` string imported on first use; ``conf`` is the preset's configuration, ``status`` says
+    whether the entry can run (e.g. its weights are missing), ``weights`` the files it needs (``WeightSpec``s of
+    ``topobench.plugins.weights``)."""
+
+    def add_descriptor(self, name: str, factory: Any, conf: dict[str, Any] | None = None, *, status: Any = None,
+                       description: str = "", weights: Iterable[Any] = ()) -> None: ...
+
+    def add_ff3d(self, name: str, factory: Any, conf: dict[str, Any] | None = None, *, status: Any = None,
+                 description: str = "", weights: Iterable[Any] = ()) -> None: ...
+
+    def add_method(self, name: str, factory: Any, conf: dict[str, Any] | None = None, *, status: Any = None,
+                   description: str = "", weights: Iterable[Any] = ()) -> None: ...
+
+    def add_dataset(self, name: str, factory: Any, conf: dict[str, Any] | None = None, *, status: Any = None,
+                    description: str = "", weights: Iterable[Any] = ()) -> None: ...
 
 
 # ----------------------------------------------------------------------------------------------- descriptors

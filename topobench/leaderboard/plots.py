@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from topobench.harness.errors import UserError
-from topobench.harness.results import RunResult
+from topobench.harness.store.results import RunResult
 
 __all__ = ["new_figure", "save_figure", "plot_trajectory", "plot_errors_over_frames", "plot_recall", "plot_topomap",
            "plot_sweep", "plot_tradeoff", "recall_curve", "run_label"]
@@ -199,7 +199,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], param: str, path: Path, metric
     """``metric`` (aggregated as DESIGN §3.4, per dataset) against a swept config value, one line per
     ``group`` value and one panel per dataset (like ``fig:particle_count_tradeoff``). ``rows`` are
     flat result rows (``results_frame``)."""
-    from topobench.harness.metrics import aggregate
+    from topobench.metrics import aggregate
 
     rows = [r for r in rows if param in r and r.get(param) is not None]
     if not rows:

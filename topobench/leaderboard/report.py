@@ -11,7 +11,7 @@ from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
 
-from topobench.harness.results import RunResult
+from topobench.harness.store.results import RunResult
 
 __all__ = ["write_report"]
 

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 
 from topobench.harness.errors import UserError
-from topobench.harness.metrics import aggregate
-from topobench.harness.results import RunResult
+from topobench.harness.store.results import RunResult
+from topobench.metrics import aggregate
 
 __all__ = ["results_frame", "leaderboard", "render", "matrix", "render_matrix", "tolerance_note", "COLUMNS",
            "LATENCY_COLUMNS"]
@@ -52,7 +52,7 @@ def results_frame(results: Iterable[RunResult]) -> pd.DataFrame:
     cell shows "–")."""
     import sys
 
-    from topobench.harness.results import METRIC_KEYS
+    from topobench.harness.store.results import METRIC_KEYS
 
     rows = []
     for r in results:
@@ -160,7 +160,7 @@ def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[s
 
 def _keeps_images(method: str) -> bool:
     """Whether a method's deployable map keeps reference images (from its plugin; unknown → True)."""
-    from topobench.harness.registry import get_registry
+    from topobench.harness.host.registry import get_registry
 
     try:
         return bool(getattr(get_registry().get("method", method).load(), "keeps_images", True))

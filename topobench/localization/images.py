@@ -12,6 +12,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from topobench.hashing import file_sha256
+
 __all__ = ["resize_with_intrinsics", "encode_jpeg", "decode_image", "LazyImage", "as_array", "resize_lazy",
            "query_image", "file_source"]
 
@@ -19,7 +21,7 @@ __all__ = ["resize_with_intrinsics", "encode_jpeg", "decode_image", "LazyImage",
 class LazyImage:
     """An H×W×3 uint8 RGB image decoded on first use (:meth:`array`), named by ``source``: a string that
     determines its pixels (e.g. the sha256 of the file it is decoded from, plus how it is turned into pixels;
-    a :meth:`derive`-ed image appends its step). The FF3D cache (:class:`~topobench.harness.cached.CachedFF3D`)
+    a :meth:`derive`-ed image appends its step). The FF3D cache (:class:`~topobench.harness.store.cached.CachedFF3D`)
     keys images by the sha1 of their pixels; it maps a known source to that sha1 without decoding the image, so a
     cache hit decodes nothing. ``source`` may be a callable (computed once, when first asked); ``shape`` is the
     array's shape when known beforehand (else it is decoded to tell)."""
@@ -72,8 +74,6 @@ def file_source(path: str | Path | None = None, data: bytes | None = None) -> st
     if data is not None:
         return hashlib.sha256(data).hexdigest()
     # memoised by the file's stat signature; the runner's cache check of a map directory has filled the memo
-    from topobench.harness.integrity import file_sha256
-
     return file_sha256(Path(path))  # type: ignore[arg-type]
 
 

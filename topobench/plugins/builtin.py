@@ -2,22 +2,18 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from topobench.harness.hookspecs import hookimpl
-
-if TYPE_CHECKING:   # annotations only: the registry imports this module when it builds itself
-    from topobench.harness.registry import Registry
+from topobench import hookimpl
+from topobench.harness.specs import PluginRegistry
 
 
 @hookimpl
-def topobench_register(registry: Registry) -> None:
+def topobench_register(registry: PluginRegistry) -> None:
     """Register every built-in descriptor, FF3D model, method and dataset (lazily, by import path)."""
     for register in _REGISTRARS:
         register(registry)
 
 
-def _methods(registry: Registry) -> None:
+def _methods(registry: PluginRegistry) -> None:
     ours = "topobench.plugins.methods.ours:Ours"
     registry.add_method("ours", ours,
                         description="the paper: HDBSCAN places + FPS representatives + FF3D particle filter")
@@ -36,7 +32,7 @@ def _methods(registry: Registry) -> None:
                         description="baseline: top-K retrieval from the full map + FF3D + Sim(2), no filter")
 
 
-def _descriptors(registry: Registry) -> None:
+def _descriptors(registry: PluginRegistry) -> None:
     from topobench.plugins.descriptors.effnet_gem import weights_status
 
     vlad = "topobench.plugins.descriptors.densevlad:DenseVLAD"
@@ -47,7 +43,7 @@ def _descriptors(registry: Registry) -> None:
                             description="ImageNet EfficientNet-Lite0 (shipped wheel) + GeM, 1280-d")
 
 
-def _official_descriptors(registry: Registry) -> None:
+def _official_descriptors(registry: PluginRegistry) -> None:
     """One entry per official preset (topobench.plugins.descriptors.catalog: one module per family)."""
     from topobench.plugins.descriptors.catalog import FAMILIES
     from topobench.plugins.weights import weights_status
@@ -59,7 +55,7 @@ def _official_descriptors(registry: Registry) -> None:
                                     description=preset.description, weights=[preset.weights])
 
 
-def _ff3d(registry: Registry) -> None:
+def _ff3d(registry: PluginRegistry) -> None:
     registry.add_ff3d("opencv-sfm", "topobench.plugins.ff3d.opencv_sfm:OpenCVSfM",
                       description="classical RootSIFT + essential matrix + PnP multi-view poses (CPU)")
     from topobench.plugins.ff3d.colmap import colmap_status
@@ -69,7 +65,7 @@ def _ff3d(registry: Registry) -> None:
     _learned_ff3d(registry)
 
 
-def _learned_ff3d(registry: Registry) -> None:
+def _learned_ff3d(registry: PluginRegistry) -> None:
     """One entry per preset of DA3 and of the GitHub-installed families (topobench.plugins.ff3d.catalog: one
     module per family; torch and the packages load only when one is created), each with its weights."""
     from topobench.plugins.ff3d.catalog import FAMILIES
@@ -81,7 +77,7 @@ def _learned_ff3d(registry: Registry) -> None:
                               description=preset.description, weights=[preset.weights])
 
 
-def _datasets(registry: Registry) -> None:
+def _datasets(registry: PluginRegistry) -> None:
     ds = "topobench.datasets.synthetic.dataset:SyntheticDataset"
     registry.add_dataset("synthetic-indoor", ds, conf={"kind": "indoor"},
                          description="embedded rendered office floor (COLD-like), generated on first use")
@@ -89,7 +85,7 @@ def _datasets(registry: Registry) -> None:
                          description="embedded rendered streets (4Seasons/RobotCar-like), generated on first use")
 
 
-def _real_datasets(registry: Registry) -> None:
+def _real_datasets(registry: PluginRegistry) -> None:
     from topobench.datasets.common import data_status
 
     cold = "topobench.datasets.cold:ColdDataset"

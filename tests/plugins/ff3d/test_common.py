@@ -107,7 +107,7 @@ def test_bench_run_refuses_an_unavailable_ff3d_before_any_work(tmp_path):
 def test_install_hints_pin_the_verified_upstream_commits():
     """``bench plugins NAME`` and the missing-package error tell the install command at the commit each family
     was verified against (README "Verified against upstream"), croco's and DINOv2's hub code included."""
-    from topobench.harness.registry import build_registry
+    from topobench.harness.host.registry import build_registry
     from topobench.plugins.ff3d.catalog import HUB_PRESETS
 
     pins = {"vggt": ["44b3afbd"], "pi3": ["9fa3ddb"], "pi3x": ["9fa3ddb"], "mapanything": ["f7ebafb", "b8931f7"],

@@ -126,7 +126,7 @@ def test_zipmap_refuses_missing_tensors_and_reports_unexpected_ones(monkeypatch,
 
 
 def test_zipmap_presets_are_registered_with_their_keys(monkeypatch):
-    from topobench.harness.registry import build_registry
+    from topobench.harness.host.registry import build_registry
 
     reg = build_registry(entry_points=False)
     for preset in ("zipmap", "zipmap-ref"):

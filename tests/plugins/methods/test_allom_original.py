@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from topobench.geometry import se2
-from topobench.harness.cache import Cache
-from topobench.harness.registry import build_registry
-from topobench.harness.runner import RunSpec, execute_run
+from topobench.harness.host.registry import build_registry
+from topobench.harness.running.runner import RunSpec, execute_run
+from topobench.harness.store.cache import Cache
 from topobench.plugins.methods.allom import (
     AUTHORS_COND_REG,
     REG,

@@ -37,7 +37,7 @@ class SyntheticDataset(Dataset):
 
     default_conf: dict[str, Any] = {"kind": "indoor", "seed": 0, "route_fraction": 1.0, "map_traversals": 3,
                                     "width": 320, "height": 240, "noisy_odometry": True, "root": None}
-    #: declared ranges of the keys (checked before any work by :mod:`topobench.harness.validate`). Images
+    #: declared ranges of the keys (checked before any work by :mod:`topobench.harness.host.validate`). Images
     #: narrower than 16 pixels leave the descriptors and the FF3D matcher nothing to work with.
     conf_specs: dict[str, Spec] = {"kind": Spec(str, choices=tuple(_PROFILES)), "seed": Spec(int, 0),
                                    "route_fraction": Spec(float, 0.0, 1.0, lo_open=True),
@@ -99,6 +99,12 @@ class SyntheticDataset(Dataset):
     @property
     def manifest(self) -> dict[str, Any]:
         return self._loaded[1]
+
+    def preview(self, output: Path) -> Path:
+        """``bench world preview``: the floor plan with its traversals and sample images as one PNG."""
+        from topobench.datasets.synthetic.preview import preview
+
+        return preview(self, Path(output))
 
     @cached_property
     def world(self):

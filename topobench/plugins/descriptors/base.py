@@ -130,7 +130,7 @@ class OfficialDescriptor(Descriptor):
 
     @classmethod
     def verify_weights(cls, path: Path, spec: WeightSpec, conf: Mapping[str, Any]) -> str | None:
-        """``bench weights verify`` (``topobench.harness.weights_admin``): the file loaded strictly into the
+        """``bench weights verify`` (``topobench.harness.commands.weights_admin``): the file loaded strictly into the
         random-init architecture of ``conf``'s preset (raises :class:`UserError` when it does not fit)."""
         load_strict(cls.architecture(cls.presets[conf["preset"]]), path, spec)
         return None

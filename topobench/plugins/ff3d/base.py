@@ -239,7 +239,7 @@ class HubFF3D(TorchDevice, FF3DModel):
 
     @classmethod
     def verify_weights(cls, path: Path, spec: WeightSpec, conf: Mapping[str, Any]) -> str | None:
-        """``bench weights verify``'s load check (``topobench.harness.weights_admin``): a folder loaded by its
+        """``bench weights verify``'s load check (``topobench.harness.commands.weights_admin``): a folder loaded by its
         package's ``from_pretrained`` is checked at first use, not here."""
         return "not checked here: its package's from_pretrained loads the folder at first use"
 

@@ -1,0 +1,127 @@
+"""Dataset tools as library calls: ``check_dataset(...) -> DatasetCheck`` (``bench datasets check``) and
+``preview_world(...)`` (``bench world preview``)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from topobench.harness.errors import UserError
+
+__all__ = ["DatasetCheck", "check_dataset", "preview_world"]
+
+
+@dataclass
+class DatasetCheck:
+    """A dataset's layout as a run will read it: one row per sequence (name, role, frames, time span [s],
+    trajectory length [m]), the adapter's notes, and every problem found (one line each)."""
+
+    name: str
+    tolerances: tuple[float, float]
+    query_stride: int
+    rows: list[tuple[str, str, int, str, str]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+
+def _create(name: str, sets: Sequence[str], data_root: str | None = None) -> tuple[Any, Any]:
+    """The registry entry ``name`` and its dataset with ``dataset.*`` overrides, its values checked."""
+    from topobench.harness.host.config import parse_sets, resolve
+    from topobench.harness.host.registry import get_registry
+    from topobench.harness.host.validate import check_plugin_conf
+
+    entry = get_registry().get("dataset", name)
+    overrides = parse_sets(sets)
+    if data_root:
+        overrides["dataset.data_root"] = data_root
+    _, plugin = resolve(overrides, {"dataset": entry.default_conf()})
+    check_plugin_conf("dataset", entry.name, entry.load(), {**entry.default_conf(), **plugin["dataset"]})
+    return entry, plugin["dataset"]
+
+
+def _bound(entry: Any, conf: Any) -> Any:
+    """The dataset of ``entry`` with configuration ``conf``, bound as a run binds it: the process's progress
+    printer and the default cache (where a synthetic world is generated and its files' hashes are stamped)."""
+    from topobench.harness.running.progress import current
+    from topobench.harness.running.runner import bind_dataset
+    from topobench.harness.specs import PluginContext
+    from topobench.harness.store.cache import Cache
+
+    return bind_dataset(entry.create(**conf), PluginContext(current(), Cache()))
+
+
+def check_dataset(name: str, sets: Sequence[str] = (), data_root: str | None = None) -> DatasetCheck:
+    """Validate dataset ``name``'s layout: per sequence its role, frames, time span and trajectory length;
+    every image decoded as a run does and its size checked; the adapter's skipped-data problems."""
+    import numpy as np
+
+    entry, conf = _create(name, sets, data_root)
+    try:
+        ds = _bound(entry, conf)
+        roles = (("map", ds.map_sequences()), ("query", ds.query_sequences()))
+    except UserError:
+        raise
+    except (ValueError, OSError, IndexError, KeyError, TypeError) as exc:  # a malformed file an adapter missed
+        raise UserError(f"dataset {name}: cannot be loaded: {type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:200]}") from None
+    image_problems = _check_images(ds, roles)
+    out = DatasetCheck(ds.name, tuple(ds.tolerances), ds.query_stride, notes=list(getattr(ds, "notes", [])))
+    for role, seqs in roles:
+        for s in seqs:
+            p = s.poses
+            length = float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+            span = s.frames[-1].timestamp - s.frames[0].timestamp if s.frames else 0.0
+            out.rows.append((s.name, role, len(s), f"{span:.2f}", f"{length:.2f}"))
+    out.problems = [line for p in getattr(ds, "problems", {}).values() for line in p.lines()] + image_problems
+    return out
+
+
+def _check_images(ds, roles) -> list[str]:
+    """Decode every image as a run will (``Frame.load_image``) and check its size: one size per dataset (its
+    declared ``image_size`` when it has one, else the most common); undecodable or differently sized images
+    are problems, one line per sequence and kind."""
+    from collections import Counter
+
+    want = getattr(ds, "image_size", None)
+    sizes: dict[str, dict] = {}
+    out: list[str] = []
+    for _, seqs in roles:
+        for s in seqs:
+            per: dict = {}
+            bad: list[str] = []
+            for f in s.frames:
+                try:
+                    img = f.load_image()
+                    per[f.image_path] = (int(img.shape[1]), int(img.shape[0]))
+                except Exception as exc:  # noqa: BLE001 - any undecodable file is a reported problem
+                    bad.append(f"{Path(f.image_path).name} ({type(exc).__name__})")
+            if bad:
+                out.append(f"{s.name}: {len(bad)} image(s) cannot be decoded (e.g. {bad[0]})")
+            sizes[s.name] = per
+    counts = Counter(v for per in sizes.values() for v in per.values())
+    if want is None and counts:
+        want = counts.most_common(1)[0][0]
+    for name, per in sizes.items():
+        wrong = [(p, v) for p, v in per.items() if v != tuple(want)]
+        if wrong:
+            p, v = wrong[0]
+            out.append(f"{name}: {len(wrong)} image(s) not {want[0]}×{want[1]} (e.g. {Path(p).name}: {v[0]}×{v[1]})")
+    return out
+
+
+def preview_world(dataset: str, output: str | os.PathLike[str], sets: Sequence[str] = ()) -> Path:
+    """A synthetic world's top-down map, traversals and sample images as one PNG at ``output``."""
+    from topobench.harness.host.validate import output_file
+
+    out = output_file(Path(output))
+    entry, conf = _create(dataset, sets)
+    try:
+        ds = _bound(entry, conf)
+    except ValueError as exc:
+        raise UserError(f"--dataset {dataset}: {exc}") from None
+    if not callable(getattr(ds, "preview", None)):
+        raise UserError(f"dataset {dataset!r} is not a synthetic world")
+    return ds.preview(out)
