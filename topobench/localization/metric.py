@@ -3,14 +3,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from topobench.geometry import DegenerateAlignment, Sim2, se2, sim2
+from topobench.harness.specs import FF3DFailure, FF3DModel, FF3DOutput, MethodContext
 
-__all__ = ["planar_poses", "align_query", "observe", "Alignment", "ROTATION_MODES"]
+__all__ = ["planar_poses", "align_query", "observe", "metric_observation", "require_ff3d", "Alignment",
+           "ROTATION_MODES"]
 
 ROTATION_MODES = ("positions", "headings", "joint")
 
@@ -97,7 +101,6 @@ def observe(ff3d, images: list, intrinsics: NDArray[np.float64] | None,
     ``images`` are arrays or :class:`~topobench.localization.images.LazyImage`s; the latter are decoded here
     (stage ``decode``) unless ``ff3d`` takes them itself (``accepts_lazy_images``: the runner's FF3D cache,
     which decodes them only when the model is called)."""
-    from topobench.harness.specs import FF3DOutput
     from topobench.localization.images import as_array
 
     if not getattr(ff3d, "accepts_lazy_images", False):
@@ -108,3 +111,51 @@ def observe(ff3d, images: list, intrinsics: NDArray[np.float64] | None,
     poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)
     with timer("alignment"):
         return align_query(planar_poses(poses), ref_map_poses, rotation=rotation, inlier_sigmas=inlier_sigmas)
+
+
+def require_ff3d(context: MethodContext, method: str) -> FF3DModel:
+    """The FF3D model ``g`` of ``eq:metric_model_call`` for a method that needs one (``ours``, ``vpr-ff3d``);
+    a ``ValueError`` naming ``method`` when the run has none."""
+    if context.ff3d is None:
+        raise ValueError(f"method {method!r} needs an FF3D model")
+    return context.ff3d
+
+
+def metric_observation(context: MethodContext, query_image: Any, query_K: NDArray[np.float64] | None,
+                       refs: NDArray[np.int64], ref_images: Sequence[Any], map_poses: NDArray[np.float64],
+                       map_K: NDArray[np.float64] | None, *, rotation: str, diag: dict[str, Any],
+                       reference_ids: list[int] | None = None, min_references: int = 0) -> Alignment | None:
+    """One frame's metric observation ``x̂_t^g`` from its selected references ``N_t`` (paper
+    ``sec:description:neural_metric``, step (ii) "metric pose estimation",
+    ``sec:description:metric_pose_estimation``): the FF3D call on the query and the references
+    (``eq:metric_model_call``), planar projection and the robust Sim(2) alignment to the references' map poses
+    (:func:`observe`). Returns the alignment, or ``None`` when there is no observation this step (the filter
+    then skips the metric term, ``sec:description:particle_update``).
+
+    ``refs`` index ``map_poses`` and ``map_K`` (the map's intrinsics, or ``None``); ``ref_images`` are the
+    references' images in the same order (arrays or lazy images). The stacked intrinsics are the query's on top
+    of the references' when both are known, else ``None``. ``context`` gives the FF3D model, the timer and
+    ``alignment.inlier_sigmas``; ``rotation`` is the method's Sim(2) rotation mode.
+
+    ``diag`` gets, in this order: ``references`` (``reference_ids``, default ``refs``), ``n_references``, then
+    ``metric_status`` — ``"too few references"`` when there are fewer than ``min_references`` (no FF3D call),
+    ``"<exception type>: <message>"`` on :class:`FF3DFailure` or :class:`DegenerateAlignment`, else ``"ok"``
+    followed by ``alignment_inliers`` and ``alignment_residual``."""
+    diag["references"] = refs.tolist() if reference_ids is None else reference_ids
+    diag["n_references"] = len(refs)
+    if len(refs) < min_references:
+        diag["metric_status"] = "too few references"
+        return None
+    K = None
+    if query_K is not None and map_K is not None:
+        K = np.concatenate([np.asarray(query_K)[None], map_K[refs]])
+    try:
+        al = observe(context.ff3d, [query_image, *ref_images], K, map_poses[refs], rotation=rotation,
+                     inlier_sigmas=context.config["alignment"]["inlier_sigmas"], timer=context.timer)
+    except (FF3DFailure, DegenerateAlignment) as exc:
+        diag["metric_status"] = f"{type(exc).__name__}: {exc}"
+        return None
+    diag["metric_status"] = "ok"
+    diag["alignment_inliers"] = int(al.inliers.sum())
+    diag["alignment_residual"] = al.residual
+    return al

@@ -11,18 +11,16 @@ from typing import Any
 
 import numpy as np
 
-from topobench.geometry import DegenerateAlignment
 from topobench.harness.specs import (
     DeployableMap,
     Estimate,
-    FF3DFailure,
     Method,
     MethodContext,
     QueryFrame,
 )
 from topobench.localization import filter as pf
 from topobench.localization.images import encode_jpeg, query_image, resize_lazy, resize_with_intrinsics
-from topobench.localization.metric import observe
+from topobench.localization.metric import metric_observation, require_ff3d
 from topobench.localization.topomap import (
     TopoMap,
     appearance_loglik,
@@ -103,7 +101,8 @@ class Ours(Method):
     # -------------------------------------------------------------------------------------- online
     def _metric_observation(self, m: TopoMap, cand_places: np.ndarray, q: QueryFrame, q_img: np.ndarray,
                             q_K: np.ndarray | None, context: MethodContext, diag: dict[str, Any]):
-        """References (``alg:reference_selection``) + FF3D (``eq:metric_model_call``) + Sim(2) alignment."""
+        """References (``alg:reference_selection``) + FF3D (``eq:metric_model_call``) + Sim(2) alignment
+        (:func:`~topobench.localization.metric.metric_observation`; at least 2 references)."""
         cfg = context.config
         rc = cfg["references"]
         lim = m.meta.get("calibrated") or rc
@@ -114,23 +113,11 @@ class Ours(Method):
         with context.timer("decode"):   # lazy: decoded only if the FF3D model is called (not on a cache hit)
             ref_imgs = [m.lazy_image(int(r)) for r in refs]
         diag["n_candidates"] = len(cands)
-        diag["references"] = m.rep_index[refs].tolist()
-        diag["n_references"] = len(refs)
-        if len(refs) < 2:
-            diag["metric_status"] = "too few references"
+        al = metric_observation(context, q_img, q_K, refs, ref_imgs, m.rep_pose, m.rep_K,
+                                rotation=self.rotation_mode(cfg), diag=diag,
+                                reference_ids=m.rep_index[refs].tolist(), min_references=2)
+        if al is None:
             return None, refs
-        K = None
-        if q_K is not None and m.rep_K is not None:
-            K = np.concatenate([q_K[None], m.rep_K[refs]])
-        try:
-            al = observe(context.ff3d, [q_img, *ref_imgs], K, m.rep_pose[refs], rotation=self.rotation_mode(cfg),
-                         inlier_sigmas=cfg["alignment"]["inlier_sigmas"], timer=context.timer)
-        except (FF3DFailure, DegenerateAlignment) as exc:
-            diag["metric_status"] = f"{type(exc).__name__}: {exc}"
-            return None, refs
-        diag["metric_status"] = "ok"
-        diag["alignment_inliers"] = int(al.inliers.sum())
-        diag["alignment_residual"] = al.residual
         diag["x_g"] = al.pose.round(4).tolist()
         return al.pose, refs
 
@@ -146,8 +133,7 @@ class Ours(Method):
     def localize(self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame],
                  context: MethodContext) -> Iterator[Estimate]:
         m: TopoMap = deployable_map  # type: ignore[assignment]
-        if context.ff3d is None:
-            raise ValueError("method 'ours' needs an FF3D model")
+        ff3d = require_ff3d(context, "ours")
         cfg = context.config
         fc = cfg["filter"]
         rng = context.rng
@@ -155,7 +141,7 @@ class Ours(Method):
         sigma = np.asarray(context.dataset.motion_noise, float) * np.sqrt(context.dataset.query_stride)
         sigma_init = sigma * fc["init_noise_factor"]
         cell = fc["mode_cell"] * context.dataset.tolerances[0]
-        size = context.ff3d.input_size
+        size = ff3d.input_size
         x = w = c = None
         for t, q in enumerate(query_stream):
             diag: dict[str, Any] = {}

@@ -14,10 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from topobench.geometry import DegenerateAlignment
-from topobench.harness.specs import DeployableMap, Estimate, FF3DFailure, Method, MethodContext, QueryFrame
+from topobench.harness.specs import DeployableMap, Estimate, Method, MethodContext, QueryFrame
 from topobench.localization.images import LazyImage, decode_image, file_source, query_image
-from topobench.localization.metric import observe
+from topobench.localization.metric import metric_observation, require_ff3d
 from topobench.localization.retrieval import retrieve, unit_rows
 from topobench.localization.topomap import load_npz, save_npz
 
@@ -94,8 +93,7 @@ class VprFF3D(Method):
     def localize(self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame],
                  context: MethodContext) -> Iterator[Estimate]:
         m: ImageMap = deployable_map  # type: ignore[assignment]
-        if context.ff3d is None:
-            raise ValueError("method 'vpr-ff3d' needs an FF3D model")
+        require_ff3d(context, "vpr-ff3d")
         cfg = context.config
         k = int(cfg["references"]["k"])
         rotation = self.rotation_mode(cfg)
@@ -106,21 +104,11 @@ class VprFF3D(Method):
             with context.timer("references"):
                 refs = retrieve(unit_desc, q.descriptor, k, normalized=True)
             with context.timer("decode"):
-                imgs = [query_image(q)] + [m.lazy_image(int(r)) for r in refs]   # decoded on an FF3D cache miss
-            diag["references"] = refs.tolist()
-            diag["n_references"] = len(refs)
-            K = None
-            if q.intrinsics is not None and m.K is not None:
-                K = np.concatenate([np.asarray(q.intrinsics)[None], m.K[refs]])
-            pose = None
-            try:
-                al = observe(context.ff3d, imgs, K, m.poses[refs], rotation=rotation,
-                             inlier_sigmas=cfg["alignment"]["inlier_sigmas"], timer=context.timer)
-                pose = al.pose
-                diag.update(metric_status="ok", alignment_inliers=int(al.inliers.sum()),
-                            alignment_residual=al.residual)
-            except (FF3DFailure, DegenerateAlignment) as exc:
-                diag["metric_status"] = f"{type(exc).__name__}: {exc}"
+                q_img = query_image(q)
+                ref_imgs = [m.lazy_image(int(r)) for r in refs]   # decoded on an FF3D cache miss
+            al = metric_observation(context, q_img, q.intrinsics, refs, ref_imgs, m.poses, m.K, rotation=rotation,
+                                    diag=diag)
+            pose = None if al is None else al.pose
             diag["fallback"] = int(pose is None)
             if pose is None:
                 pose = m.poses[refs[0]].copy()
