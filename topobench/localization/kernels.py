@@ -3,7 +3,7 @@ same result bit for bit.
 
 Only the O(N_p × M) place assignment (``eq:particle_cluster_assignment``) is compiled: its output is an
 integer per particle, and the kernel evaluates exactly the floating-point expression of
-:func:`~topobench.localization.topomap.pose_loglik` (same operations, same order, no fast-math, no FMA
+:func:`~topobench.localization.places.pose_loglik` (same operations, same order, no fast-math, no FMA
 contraction, libm's ``tan``) wherever it evaluates it. Everything continuous that reaches an estimate
 (propagation, likelihoods, fusion, weights, the mode's weighted mean, resampling) stays in numpy, whose
 summation orders (pairwise sums, BLAS dots) a compiled loop would not reproduce.
@@ -29,13 +29,12 @@ from __future__ import annotations
 
 import importlib.util
 import os
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:  # pragma: no cover
-    from topobench.localization.topomap import PlaceModels
+from topobench.localization.places import PlaceModels, place_bound_coeffs
 
 #: numba is installed (extra "fast"). It is imported, and the kernels of :mod:`kernels_jit` defined, on the first
 #: compiled call, not here: a process that never runs the filter (the parent of a grid, a warm rerun) does not
@@ -85,17 +84,6 @@ def set_enabled(enabled: bool) -> bool:
     global _ENABLED
     old, _ENABLED = _ENABLED, bool(enabled)
     return old
-
-
-def place_bound_coeffs(cov_inv: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per place: a lower bound of ``λ_min(Σ_j⁻¹)`` (the computed eigenvalue less 64 ulp of the largest one and
-    1e-9 of itself, eigvalsh's error being a few ulp of the largest), or −1 where that is not positive (no
-    pruning for that place: its quadratic form is not provably positive); and ``Σ_ab |Σ_j⁻¹[a, b]|``, the
-    scale of the quadratic form's rounding error."""
-    ev = np.linalg.eigvalsh(0.5 * (cov_inv + np.swapaxes(cov_inv, 1, 2)))
-    lam, top = ev[:, 0], np.abs(ev).max(axis=1)
-    lo = lam - 64 * np.finfo(np.float64).eps * top - 1e-9 * np.abs(lam)
-    return np.where(lo > 0, lo, -1.0), np.abs(cov_inv).sum(axis=(1, 2))
 
 
 def assign_places_numpy(x: NDArray[np.float64], places: PlaceModels) -> NDArray[np.int64]:
