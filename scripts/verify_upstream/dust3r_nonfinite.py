@@ -8,7 +8,7 @@ DUSt3R's global alignment does with meaningless pointmaps? Run in the scratch en
     initialisation gives, and what is left after the 300 optimisation steps. The same network through our
     adapter must give the same poses, finite or not.
 (2) The adapter's reading of the alignment on **valid** pointmaps: a stand-in network returns, for each pair,
-    the exact pointmaps of the rendered scene (the textured plane z = 2 of ff3d_families.views, seen by pinhole
+    the exact pointmaps of the rendered scene (the textured plane z = 2 of upstream_common.views, seen by pinhole
     cameras at the loader's 512 × 384) and confidence 10. Our adapter and the package's demo sequence then must
     both recover the rendering's relative camera poses (rotation exactly, translation up to DUSt3R's free
     scale), re-anchored on view 0.
@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import ff3d_families as V  # noqa: E402
+import upstream_common as V  # noqa: E402
 
 N_VIEWS = 3
 
 
 def rendering_w2c(n: int = N_VIEWS) -> np.ndarray:
-    """The world-to-camera poses of ff3d_families.views (world = the first camera): yaw 4°·i, x-shift 0.15·i."""
+    """The world-to-camera poses of upstream_common.views (world = the first camera): yaw 4°·i, x-shift 0.15·i."""
     out = np.tile(np.eye(4), (n, 1, 1))
     for i in range(n):
         yaw = np.deg2rad(4.0 * i)
