@@ -6,13 +6,14 @@ the file directly)."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
 from topobench.harness.errors import UserError
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.layers import build_dinov2
+from topobench.plugins.descriptors.published import PUBLISHED
 from topobench.plugins.weights import WeightSpec, load_strict, read_state, require_weights, sha256_of
 
 __all__ = ["ANYLOC_DOMAINS", "anyloc_centers_spec", "load_anyloc_centers", "build_anyloc", "AnyLoc", "PRESETS"]
@@ -77,17 +78,9 @@ def build_anyloc(arch: str = "vitg14", layer: int = 31, clusters: int = 32):
     return AnyLoc()
 
 
-PRESETS = preset_table(Preset.published(
-    "anyloc", "anyloc", 49152, "DINOv2 ViT-g/14 (block 31)", "dinov2_vitg14_pretrain.pth",
-    "https://dl.fbaipublicfiles.com/dinov2/dinov2_vitg14/dinov2_vitg14_pretrain.pth", "Apache-2.0"))
-
-
-class AnyLoc(OfficialDescriptor):
+class AnyLoc(OfficialDescriptor, published=PUBLISHED["anyloc"]):
     """AnyLoc: the backbone file plus the vocabulary of ``domain``, both in the fingerprint; thumbnail to a
     longer side of 1024, then :meth:`crop`."""
-
-    presets = PRESETS
-    max_side: ClassVar[int | None] = 1024
 
     @classmethod
     def architecture(cls, preset: Preset):
@@ -107,3 +100,7 @@ class AnyLoc(OfficialDescriptor):
         h, w = (im.shape[0] // 14) * 14, (im.shape[1] // 14) * 14
         y0, x0 = (im.shape[0] - h) // 2, (im.shape[1] - w) // 2
         return im[y0:y0 + h, x0:x0 + w]
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = AnyLoc.presets

@@ -4,8 +4,9 @@ random-init architecture, strictly loaded weights (``topobench.plugins.weights``
 normalisation, batching, fingerprint.
 
 A family module (``cosplace``, ``mixvpr``, ``salad``, …) subclasses :class:`OfficialDescriptor`, sets its class
-attributes (fixed input, batch policy, …), lists its :data:`PRESETS` and overrides only the hooks where it
-differs (:meth:`~OfficialDescriptor.architecture`, :meth:`~OfficialDescriptor.load_weights`,
+attributes (fixed input, batch policy, …), lists its :data:`PRESETS` — or, for a family with one published model,
+reads its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED` (:class:`Published`) — and overrides
+only the hooks where it differs (:meth:`~OfficialDescriptor.architecture`, :meth:`~OfficialDescriptor.load_weights`,
 :meth:`~OfficialDescriptor.crop`, :meth:`~OfficialDescriptor.normalise`, :meth:`~OfficialDescriptor.extra_files`).
 """
 
@@ -23,7 +24,7 @@ from topobench.harness.specs import Descriptor
 from topobench.plugins.catalogs import preset_table  # noqa: F401 - re-exported (the family modules' import)
 from topobench.plugins.weights import WeightSpec, load_strict, read_state, require_weights, sha256_of
 
-__all__ = ["Preset", "preset_table", "OfficialDescriptor", "MEAN", "STD"]
+__all__ = ["Preset", "Published", "preset_table", "OfficialDescriptor", "MEAN", "STD"]
 
 #: ImageNet normalisation (every family but NetVLAD; ImRet replaces it with its checkpoint's ``meta``)
 MEAN, STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
@@ -51,6 +52,35 @@ class Preset:
     @property
     def description(self) -> str:
         return f"{self.family} {self.backbone}, {self.dim}-d (official weights: {self.weights.filename})"
+
+
+@dataclass(frozen=True)
+class Published:
+    """A family's only published model, as data (a row of
+    :data:`~topobench.plugins.descriptors.published.PUBLISHED`): its preset and how the network takes an image.
+    The family reads it with ``class BoQ(OfficialDescriptor, published=PUBLISHED["boq"])``, which sets its
+    ``presets``, ``input_size``, ``interpolation`` and ``max_side`` (see :class:`OfficialDescriptor`)."""
+
+    preset: Preset
+    input_size: tuple[int, int] | None = None
+    interpolation: str = "cubic"
+    max_side: int | None = None
+
+    @property
+    def name(self) -> str:
+        return self.preset.name
+
+    @classmethod
+    def of(cls, name: str, family: str, dim: int, backbone: str, filename: str, source: str, licence: str, *,
+           input_size: tuple[int, int] | None = None, interpolation: str = "cubic",
+           max_side: int | None = None) -> Published:
+        """The row of a model whose weights file is stored under the preset's own name (:meth:`Preset.published`)."""
+        return cls(Preset.published(name, family, dim, backbone, filename, source, licence), input_size,
+                   interpolation, max_side)
+
+
+#: the class attributes a :class:`Published` row sets
+_FROM_ROW = ("presets", "input_size", "interpolation", "max_side")
 
 
 class OfficialDescriptor(Descriptor):
@@ -82,8 +112,14 @@ class OfficialDescriptor(Descriptor):
                                               "device": "auto", "resize": None, "domain": "indoor",
                                               "centers": None, "half": False}
 
-    def __init_subclass__(cls, **kwargs: Any) -> None:
+    def __init_subclass__(cls, published: Published | None = None, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
+        if published is not None:
+            if clash := [a for a in _FROM_ROW if a in vars(cls)]:
+                raise TypeError(f"{cls.__name__} reads its published row and also sets {', '.join(clash)}")
+            cls.presets = preset_table(published.preset)
+            cls.input_size, cls.interpolation = published.input_size, published.interpolation
+            cls.max_side = published.max_side
         first = next(iter(cls.presets.values()), None)
         if first is not None and "family" not in vars(cls):
             cls.family = first.family

@@ -3,10 +3,9 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
-
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.layers import build_resnet, chain, resnet_trunk
+from topobench.plugins.descriptors.published import PUBLISHED
 
 __all__ = ["boq_aggregator", "build_boq_resnet50", "BoQ", "PRESETS"]
 
@@ -72,17 +71,13 @@ def build_boq_resnet50():
     return chain(backbone=chain(net=resnet_trunk(r)), aggregator=boq_aggregator(r.out_channels, 512))
 
 
-PRESETS = preset_table(Preset.published(
-    "boq", "boq", 16384, "ResNet-50 (to layer3)", "resnet50_16384.pth",
-    "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/resnet50_16384.pth", "MIT"))
-
-
-class BoQ(OfficialDescriptor):
+class BoQ(OfficialDescriptor, published=PUBLISHED["boq"]):
     """BoQ evaluates ResNet-50 at 384², bicubic."""
-
-    presets = PRESETS
-    input_size: ClassVar[tuple[int, int] | None] = (384, 384)
 
     @classmethod
     def architecture(cls, preset: Preset):
         return build_boq_resnet50()
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = BoQ.presets

@@ -4,11 +4,10 @@ bicubic input."""
 
 from __future__ import annotations
 
-from typing import ClassVar
-
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.boq import boq_aggregator
 from topobench.plugins.descriptors.layers import build_dinov2, chain, patch_map
+from topobench.plugins.descriptors.published import PUBLISHED
 
 __all__ = ["build_boq_dinov2", "BoQDinov2", "PRESETS"]
 
@@ -32,17 +31,13 @@ def build_boq_dinov2():
     return BoQDino()
 
 
-PRESETS = preset_table(Preset.published(
-    "boq-dinov2", "boq-dinov2", 12288, "DINOv2 ViT-B/14", "dinov2_12288.pth",
-    "https://github.com/amaralibey/Bag-of-Queries/releases/download/v1.0/dinov2_12288.pth", "MIT"))
-
-
-class BoQDinov2(OfficialDescriptor):
+class BoQDinov2(OfficialDescriptor, published=PUBLISHED["boq-dinov2"]):
     """BoQ evaluates DINOv2 at 322², bicubic."""
-
-    presets = PRESETS
-    input_size: ClassVar[tuple[int, int] | None] = (322, 322)
 
     @classmethod
     def architecture(cls, preset: Preset):
         return build_boq_dinov2()
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = BoQDinov2.presets

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.layers import build_dinov2, gem_l2, patch_map
+from topobench.plugins.descriptors.published import PUBLISHED
 
 __all__ = ["CRICA_SPLITS", "build_cricavpr", "CricaVPR", "PRESETS"]
 
@@ -52,22 +53,18 @@ def build_cricavpr():
     return CricaVPR()
 
 
-PRESETS = preset_table(Preset.published(
-    "cricavpr", "cricavpr", 10752, "DINOv2 ViT-B/14 + adapters", "CricaVPR.pth",
-    "https://github.com/Lu-Feng/CricaVPR/releases/download/v1.0/CricaVPR.pth", "MIT"))
-
-
-class CricaVPR(OfficialDescriptor):
+class CricaVPR(OfficialDescriptor, published=PUBLISHED["cricavpr"]):
     """CricaVPR: its region split assumes 224², bilinear. Consecutive images in groups of ``batch_size``
     (default 16, the official evaluation's), the last group smaller — a sequence's descriptors are computed in
     frame order, so each frame's descriptor is determined by its 16-frame block."""
 
-    presets = PRESETS
-    input_size: ClassVar[tuple[int, int] | None] = (224, 224)
-    interpolation: ClassVar[str] = "linear"
     default_batch_size: ClassVar[int] = 16
     batch_dependent: ClassVar[bool] = True
 
     @classmethod
     def architecture(cls, preset: Preset):
         return build_cricavpr()
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = CricaVPR.presets

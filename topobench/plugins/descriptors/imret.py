@@ -3,10 +3,9 @@ paper's ALLOM descriptor; longer side ≤ 1024, normalised with the checkpoint's
 
 from __future__ import annotations
 
-from typing import ClassVar
-
-from topobench.plugins.descriptors.base import MEAN, STD, OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import MEAN, STD, OfficialDescriptor, Preset
 from topobench.plugins.descriptors.layers import build_resnet, gem_l2, resnet_trunk
+from topobench.plugins.descriptors.published import PUBLISHED
 from topobench.plugins.weights import load_strict, read_state
 
 __all__ = ["build_imret", "ImRet", "PRESETS"]
@@ -36,18 +35,9 @@ def build_imret(depth: int = 101, whiten: bool = True):
     return ImRet()
 
 
-PRESETS = preset_table(Preset.published(
-    "imret", "imret", 2048, "ResNet-101", "rSfM120k-tl-resnet101-gem-w-a155e54.pth",
-    "http://cmp.felk.cvut.cz/cnnimageretrieval/data/networks/retrieval-SfM-120k/"
-    "rSfM120k-tl-resnet101-gem-w-a155e54.pth", "MIT"))
-
-
-class ImRet(OfficialDescriptor):
+class ImRet(OfficialDescriptor, published=PUBLISHED["imret"]):
     """ImRet: thumbnail to a longer side of 1024; mean and std from the checkpoint's ``meta`` (ImageNet's when
     it has none)."""
-
-    presets = PRESETS
-    max_side: ClassVar[int | None] = 1024
 
     @classmethod
     def architecture(cls, preset: Preset):
@@ -60,3 +50,7 @@ class ImRet(OfficialDescriptor):
         self.mean = tuple(meta.get("mean", MEAN))
         self.std = tuple(meta.get("std", STD))
         return sha
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = ImRet.presets

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.layers import PATCH, build_dinov2, chain, patch_map
+from topobench.plugins.descriptors.published import PUBLISHED
 from topobench.plugins.descriptors.salad import ot_aggregator
 from topobench.plugins.weights import load_strict, read_state
 
@@ -51,16 +52,8 @@ def remap_megaloc_v1(state: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-PRESETS = preset_table(Preset.published(
-    "megaloc", "megaloc", 8448, "DINOv2 ViT-B/14", "model.safetensors",
-    "https://huggingface.co/gberton/MegaLoc (model.safetensors; the older "
-    "https://github.com/gmberton/MegaLoc/releases/download/v1.0/megaloc.torch also loads)", "MIT"))
-
-
-class MegaLoc(OfficialDescriptor):
+class MegaLoc(OfficialDescriptor, published=PUBLISHED["megaloc"]):
     """MegaLoc at full resolution; either published file layout loads (:func:`remap_megaloc_v1`)."""
-
-    presets = PRESETS
 
     @classmethod
     def architecture(cls, preset: Preset):
@@ -68,3 +61,7 @@ class MegaLoc(OfficialDescriptor):
 
     def load_weights(self, model, path) -> str:
         return load_strict(model, path, self.spec, state=read_state(path), remap=remap_megaloc_v1)
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = MegaLoc.presets

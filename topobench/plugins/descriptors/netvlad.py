@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from topobench.harness.errors import UserError
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
+from topobench.plugins.descriptors.published import PUBLISHED
 from topobench.plugins.weights import WeightSpec, sha256_of
 
 __all__ = ["build_netvlad", "load_netvlad_mat", "NetVLAD", "PRESETS"]
@@ -109,16 +110,9 @@ def load_netvlad_mat(model, path) -> np.ndarray:
     return mean.reshape(-1, 3).mean(0)
 
 
-PRESETS = preset_table(Preset.published(
-    "netvlad", "netvlad", 4096, "VGG16", "Pitts30K_struct.mat",
-    "https://cvg-data.inf.ethz.ch/hloc/netvlad/Pitts30K_struct.mat "
-    "(Arandjelović et al.'s VGG16 NetVLAD, Pitts30k, converted by netvlad_tf_open)", "MIT"))
-
-
-class NetVLAD(OfficialDescriptor):
+class NetVLAD(OfficialDescriptor, published=PUBLISHED["netvlad"]):
     """NetVLAD on VGG16: RGB 0–255 minus the mean image (std 1), any input size."""
 
-    presets = PRESETS
     #: the RGB mean image's channel means (0–255); replaced by the file's ``averageImage`` on load
     rgb_mean: np.ndarray = np.array([123.68, 116.78, 103.94])
 
@@ -145,3 +139,7 @@ class NetVLAD(OfficialDescriptor):
         import torch
 
         return x - torch.tensor(self.rgb_mean, dtype=torch.float32).view(1, 3, 1, 1)
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = NetVLAD.presets

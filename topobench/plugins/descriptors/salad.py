@@ -5,10 +5,10 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
 
-from topobench.plugins.descriptors.base import OfficialDescriptor, Preset, preset_table
+from topobench.plugins.descriptors.base import OfficialDescriptor, Preset
 from topobench.plugins.descriptors.layers import build_dinov2, chain, patch_map
+from topobench.plugins.descriptors.published import PUBLISHED
 
 __all__ = ["sinkhorn_log", "ot_aggregator", "build_salad", "Salad", "PRESETS"]
 
@@ -84,18 +84,13 @@ def build_salad():
     return Salad()
 
 
-PRESETS = preset_table(Preset.published(
-    "salad", "salad", 8448, "DINOv2 ViT-B/14", "dino_salad.ckpt",
-    "https://github.com/serizba/salad/releases/download/v1.0.0/dino_salad.ckpt", "GPL-3.0"))
-
-
-class Salad(OfficialDescriptor):
+class Salad(OfficialDescriptor, published=PUBLISHED["salad"]):
     """SALAD at 322², bilinear (``half`` = fp16 autocast on CUDA, as its README evaluates)."""
-
-    presets = PRESETS
-    input_size: ClassVar[tuple[int, int] | None] = (322, 322)
-    interpolation: ClassVar[str] = "linear"
 
     @classmethod
     def architecture(cls, preset: Preset):
         return build_salad()
+
+
+#: the family's preset (its row of :data:`~topobench.plugins.descriptors.published.PUBLISHED`)
+PRESETS = Salad.presets
