@@ -7,10 +7,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from topobench.harness.timing import StageTimer
 
 from topobench.geometry import se2
 from topobench.harness.specs import FF3DFailure
-from topobench.harness.timing import StageTimer
 from topobench.localization.metric import metric_observation, require_ff3d
 
 #: map poses (x, y, yaw) of five map images and the query's true pose
