@@ -7,9 +7,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from topobench.harness.timing import StageTimer
 
 from topobench.geometry import se2
+from topobench.harness.running.timing import StageTimer
 from topobench.harness.specs import FF3DFailure
 from topobench.localization.metric import metric_observation, require_ff3d
 
