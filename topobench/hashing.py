@@ -3,7 +3,8 @@ computed and remembered.
 
 A leaf (standard library only), so that the science (:func:`topobench.localization.images.file_source` names a
 lazy image by its file's hash) and the storage (:mod:`topobench.harness.store.integrity`, whose stamp files
-carry the hashes across processes and fill this memo) share one memo without one importing the other.
+carry the hashes across processes and fill this memo) share one memo without one importing the other; the
+weights' checksums (:func:`topobench.plugins.weights.sha256_of`) use it too.
 """
 
 from __future__ import annotations

@@ -10,7 +10,6 @@ prefix) and the state dict loads **strictly**: a mismatch names the missing and 
 
 from __future__ import annotations
 
-import hashlib
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from topobench.harness.errors import UserError
+from topobench.hashing import file_sha256
 
 __all__ = ["WeightSpec", "weights_dir", "find_weights", "require_weights", "load_strict", "read_state", "sha256_of",
            "weights_status", "fetch_weights"]
@@ -84,22 +84,11 @@ def require_weights(spec: WeightSpec, configured: str | None = None, key: str = 
     return path
 
 
-_SHA_MEMO: dict[tuple[str, int, int, int], str] = {}
-
-
 def sha256_of(path: Path) -> str:
-    """The file's sha256, read once per process while its size and modification time stay the same: a
-    plugin's fingerprint (asked before any work, for the cache keys) and the strict load after it would
-    otherwise each read a multi-GB checkpoint."""
-    st = os.stat(path)
-    key = (os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-    if key not in _SHA_MEMO:
-        h = hashlib.sha256()
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-        _SHA_MEMO[key] = h.hexdigest()
-    return _SHA_MEMO[key]
+    """The file's sha256, read once per process while its stat signature stays the same
+    (:func:`topobench.hashing.file_sha256` of its real path): a plugin's fingerprint (asked before any work, for
+    the cache keys) and the strict load after it would otherwise each read a multi-GB checkpoint."""
+    return file_sha256(os.path.realpath(path))
 
 
 def weights_status(spec: WeightSpec, extra: Callable[[dict[str, Any]], list[tuple[WeightSpec, str]]] | None = None):
