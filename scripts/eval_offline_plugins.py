@@ -15,7 +15,7 @@ import numpy as np
 
 from topobench.geometry import DegenerateAlignment, se2
 from topobench.harness.host.registry import get_registry
-from topobench.harness.running.runner import compute_descriptors, fit_descriptor
+from topobench.harness.running.runner import bound_dataset, compute_descriptors, fit_descriptor
 from topobench.harness.specs import FF3DFailure, FF3DOutput
 from topobench.harness.store.cache import Cache
 from topobench.localization.metric import align_query, planar_poses
@@ -30,8 +30,8 @@ def main():
     ap.add_argument("--ff3d-set", action="append", default=[], help="KEY=VALUE for opencv-sfm, e.g. robust=ransac")
     args = ap.parse_args()
     reg = get_registry()
-    ds = reg.create("dataset", args.dataset)
     cache = Cache()
+    ds = bound_dataset(reg.get("dataset", args.dataset), {}, cache)
     maps = ds.map_sequences()
     mp = np.concatenate([s.poses for s in maps])
     mf = [f for s in maps for f in s.frames]

@@ -5,7 +5,7 @@ and seed through the normal runner, and records what its filter consumed: the de
 and representatives, and per query frame the odometry, ``log P(d_t | C_j)`` for every place, the metric
 observation ``x̂^g`` (NaN when it failed) and the references of the first frame; the query descriptors of the
 first ``--descriptors`` frames (for the reference-selection and appearance benchmarks); and the run's own
-estimates (``frames.csv``), which :func:`topobench.testing.replay_filter` must reproduce bit for bit.
+estimates (``frames.csv``), which :func:`topobench.harness.studies.replay.replay` must reproduce bit for bit.
 
 No model weights and no image is stored: the file holds arrays derived from the embedded synthetic world,
 a few hundred KiB. Usage (the world, descriptors and map come from the cache; a cold cache builds them)::
@@ -75,8 +75,9 @@ def main() -> None:
             "seed": args.seed, "filter": cfg["filter"], "references": cfg["references"], "map": m.meta,
             "n_frames": len(rec["odometry"]), "n_descriptors": n_desc, "auc": result.metrics["auc"]}
     from topobench.harness.host.registry import get_registry
+    from topobench.harness.running.runner import bound_dataset
 
-    ds = get_registry().create("dataset", args.dataset)
+    ds = bound_dataset(get_registry().get("dataset", args.dataset), {})
     arrays = {
         "mu_p": p.mu_p, "cov_p": p.cov_p, "mu_d": p.mu_d, "sigma2_d": p.sigma2_d, "counts": p.counts,
         "rep_place": m.rep_place, "rep_pose": m.rep_pose, "rep_desc": m.rep_desc,

@@ -11,6 +11,9 @@ import numpy as np
 
 from topobench.datasets.synthetic.dataset import SyntheticDataset
 from topobench.geometry import se2
+from topobench.harness.running.progress import current
+from topobench.harness.specs import PluginContext
+from topobench.harness.store.cache import Cache
 
 
 def inliers(a, b, sift, K):
@@ -36,7 +39,7 @@ def main():
     ap.add_argument("--kind", default="indoor")
     ap.add_argument("--n", type=int, default=40)
     args = ap.parse_args()
-    ds = SyntheticDataset(args.kind)
+    ds = SyntheticDataset(args.kind).bind(PluginContext(current(), Cache()))   # as a run binds it
     cv2.setRNGSeed(0)
     sift = cv2.SIFT_create()
     maps = ds.map_sequences()

@@ -59,3 +59,30 @@ def test_world_verification_goes_through_the_store(tmp_path, store, monkeypatch)
         ds.bind(PluginContext(store=Counting(tmp_path)))
     ds.map_sequences()
     assert checked == ([ds.directory] if store else [])
+
+
+@pytest.mark.parametrize("command", ["aliasing", "datasets check", "world preview", "plot map"])
+def test_every_command_that_reads_a_world_binds_it(tmp_path, monkeypatch, command):
+    """Outside ``bench run`` too, a world is generated into the command's cache with the process's progress
+    printer (an unbound world would render silently and re-read every image on each check); ``bench aliasing``
+    honours ``--cache-dir`` for the world as its runs do."""
+    from topobench.cli import main
+
+    bound: list[tuple[object, object]] = []
+
+    def generate(cfg, root, progress=None):
+        bound.append((Path(root), progress))
+        raise UserError("stop before any work")
+
+    monkeypatch.setattr(D, "generate", generate)
+    monkeypatch.setenv("TOPOBENCH_CACHE", str(tmp_path / "default"))
+    sets = [f"--set=dataset.{k}={v}" for k, v in SMALL.items()]
+    args = {"aliasing": ["aliasing", "--query", "night", "--quiet", "--cache-dir", str(tmp_path / "c"),
+                         "--out", str(tmp_path / "r"), *sets],
+            "datasets check": ["datasets", "check", "--dataset", "synthetic-indoor", *sets],
+            "world preview": ["world", "preview", "--output", str(tmp_path / "w.png"), *sets],
+            "plot map": ["plot", "map", "--output", str(tmp_path / "m.png"), *sets]}[command]
+    assert main(args) == 2
+    root = tmp_path / ("c" if command == "aliasing" else "default") / "worlds"
+    assert [r for r, _ in bound] == [root]
+    assert bound[0][1] is not None                          # the progress printer, not silence

@@ -42,25 +42,16 @@ def _create(name: str, sets: Sequence[str], data_root: str | None = None) -> tup
     return entry, plugin["dataset"]
 
 
-def _bound(entry: Any, conf: Any) -> Any:
-    """The dataset of ``entry`` with configuration ``conf``, bound as a run binds it: the process's progress
-    printer and the default cache (where a synthetic world is generated and its files' hashes are stamped)."""
-    from topobench.harness.running.progress import current
-    from topobench.harness.running.runner import bind_dataset
-    from topobench.harness.specs import PluginContext
-    from topobench.harness.store.cache import Cache
-
-    return bind_dataset(entry.create(**conf), PluginContext(current(), Cache()))
-
-
 def check_dataset(name: str, sets: Sequence[str] = (), data_root: str | None = None) -> DatasetCheck:
     """Validate dataset ``name``'s layout: per sequence its role, frames, time span and trajectory length;
     every image decoded as a run does and its size checked; the adapter's skipped-data problems."""
     import numpy as np
 
+    from topobench.harness.running.runner import bound_dataset
+
     entry, conf = _create(name, sets, data_root)
     try:
-        ds = _bound(entry, conf)
+        ds = bound_dataset(entry, conf)
         roles = (("map", ds.map_sequences()), ("query", ds.query_sequences()))
     except UserError:
         raise
@@ -115,11 +106,12 @@ def _check_images(ds, roles) -> list[str]:
 def preview_world(dataset: str, output: str | os.PathLike[str], sets: Sequence[str] = ()) -> Path:
     """A synthetic world's top-down map, traversals and sample images as one PNG at ``output``."""
     from topobench.harness.host.validate import output_file
+    from topobench.harness.running.runner import bound_dataset
 
     out = output_file(Path(output))
     entry, conf = _create(dataset, sets)
     try:
-        ds = _bound(entry, conf)
+        ds = bound_dataset(entry, conf)
     except ValueError as exc:
         raise UserError(f"--dataset {dataset}: {exc}") from None
     if not callable(getattr(ds, "preview", None)):

@@ -139,7 +139,7 @@ def plot_map(output: PathLike, *, method: str = "ours", descriptor: str = "effne
     from topobench.harness.host.config import parse_sets
     from topobench.harness.host.registry import get_registry
     from topobench.harness.host.validate import output_file
-    from topobench.harness.running.runner import Resolved, RunSpec, map_dir_of
+    from topobench.harness.running.runner import Resolved, RunSpec, bound_dataset, map_dir_of
     from topobench.harness.store.cache import Cache
     from topobench.leaderboard import plots
 
@@ -152,8 +152,11 @@ def plot_map(output: PathLike, *, method: str = "ours", descriptor: str = "effne
         raise UserError(f"method {method!r} does not build a topometric map (plot map draws ours' places)")
     spec = RunSpec.probe(method, descriptor, ff3d, dataset, parse_sets(sets))
     res = Resolved(spec, registry)
-    ds = res.entries["dataset"].create(**res.overrides["dataset"])
-    map_dir = map_dir_of(spec, Cache(), registry)
+    from topobench.harness.running.progress import current
+
+    cache = Cache()
+    ds = bound_dataset(res.entries["dataset"], res.overrides["dataset"], cache)
+    map_dir = map_dir_of(spec, cache, registry, progress=current())   # a cold map renders the world first
     poses = np.concatenate([[f.pose for f in s.frames] for s in ds.map_sequences()])
     return plots.plot_topomap(map_dir, out, map_poses=poses)
 

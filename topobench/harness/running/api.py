@@ -234,7 +234,7 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
     if any(getattr(registry.get("method", m).load(), "uses_ff3d", True) for m in methods):
         for f in dict.fromkeys(ff3ds):  # likewise an FF3D model without its package or weights, or a bad value
             check("ff3d", RunSpec.probe(methods[0], descs[0], f, datasets[0], sets))
-    set_current(progress)  # a world generated on first use reports here (bars on a terminal; quiet)
+    set_current(progress)  # datasets bound outside the runs (bound_dataset) report here (bars on a terminal; quiet)
     datasets_cache: dict = {}
     cache = Cache(Path(opts.cache_dir) if opts.cache_dir else None, enabled=not opts.no_cache,
                   overwrite=opts.overwrite)

@@ -6,8 +6,9 @@ shared stages of a grid, descriptors, localization — is a tqdm bar with its ra
 a line *above* the bars, so it stays visible. Piped, the same calls print the plain lines of a log (a stage
 every 20 s and at its end; one line per run), which is what scripts and CI read. ``quiet`` prints nothing.
 
-One printer is the process's current one (:func:`set_current`): code far from the command line (a synthetic
-world generated on first use) reports to it, so ``--quiet`` and the live bars apply there too.
+One printer is the process's current one (:func:`set_current`): datasets created outside a run are bound to it
+(:func:`~topobench.harness.running.runner.bound_dataset`), so a synthetic world generated on first use reports
+there and ``--quiet`` and the live bars apply to it too.
 """
 
 from __future__ import annotations

@@ -24,7 +24,16 @@ from topobench.harness.host.config import config_hash, resolve
 from topobench.harness.host.registry import Registry, get_registry
 from topobench.harness.running.inputs import dataset_digest, frame_key, frame_keys, image_hash  # noqa: F401 - re-exported
 from topobench.harness.running.timing import StageTimer
-from topobench.harness.specs import Dataset, Descriptor, MethodContext, PluginContext, Progress, QueryFrame, Sequence
+from topobench.harness.specs import (
+    ArtifactStore,
+    Dataset,
+    Descriptor,
+    MethodContext,
+    PluginContext,
+    Progress,
+    QueryFrame,
+    Sequence,
+)
 from topobench.harness.store.cache import Cache, key_of
 from topobench.harness.store.cached import CachedFF3D
 from topobench.harness.store.imagekeys import ImageKeys, LazyQueryFrame
@@ -32,7 +41,7 @@ from topobench.harness.store.results import RunResult, find_existing, make_run, 
 from topobench.metrics import pose_errors, summarize
 
 __all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descriptors", "query_stream", "Progress",
-           "bind_dataset", "plugin_objects", "inputs_changed"]
+           "bind_dataset", "bound_dataset", "plugin_objects", "inputs_changed"]
 
 
 @dataclass
@@ -209,13 +218,15 @@ def planned_run(spec: RunSpec, registry: Registry | None = None) -> dict[str, An
     return _plan(spec, registry or get_registry())[3]
 
 
-def map_dir_of(spec: RunSpec, cache: Cache, registry: Registry | None = None, out_dir: Path | None = None) -> Path:
-    """The cache directory of ``spec``'s deployable map, built first if the cache lacks it."""
+def map_dir_of(spec: RunSpec, cache: Cache, registry: Registry | None = None, out_dir: Path | None = None,
+               progress: Progress | None = None) -> Path:
+    """The cache directory of ``spec``'s deployable map, built first if the cache lacks it (reporting to
+    ``progress``)."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         path = execute_run(spec, out_dir=Path(out_dir or tmp), cache=cache, registry=registry, rerun=True,
-                           map_only=True)
+                           map_only=True, progress=progress)
     assert isinstance(path, Path)
     return path
 
@@ -227,6 +238,19 @@ def bind_dataset(dataset: Any, context: PluginContext) -> Any:
     if callable(bind):
         bind(context)
     return dataset
+
+
+def bound_dataset(entry: Any, conf: Mapping[str, Any], store: ArtifactStore | None = None,
+                  progress: Progress | None = None) -> Any:
+    """The dataset of registry ``entry`` with configuration ``conf``, bound as a run binds it
+    (:func:`bind_dataset`): to ``store`` (default: the default cache, whose stamp files make the content check of
+    a generated world one ``stat`` per file) and ``progress`` (default: the process's printer). Every command
+    that reads a dataset outside a run goes through this, so a world renders with progress, is checked against
+    its stamps and names the file that changed."""
+    from topobench.harness.running.progress import current
+
+    context = PluginContext(current() if progress is None else progress, Cache() if store is None else store)
+    return bind_dataset(entry.create(**conf), context)
 
 
 def plugin_objects(spec: RunSpec, res: Resolved, cache: Cache, progress: Progress | None,

@@ -67,7 +67,7 @@ def study(dataset: str, query: str, *, k: int | None = None, min_length: int = 3
     from topobench.harness.host.config import parse_sets
     from topobench.harness.host.registry import get_registry
     from topobench.harness.running.api import GridOptions, run_grid
-    from topobench.harness.running.runner import Resolved, RunSpec, compute_descriptors, fit_descriptor
+    from topobench.harness.running.runner import Resolved, RunSpec, bound_dataset, compute_descriptors, fit_descriptor
     from topobench.harness.store.cache import Cache
     from topobench.leaderboard import aliasing as A
 
@@ -79,14 +79,14 @@ def study(dataset: str, query: str, *, k: int | None = None, min_length: int = 3
     if opts.data_root:
         sets.setdefault("dataset.data_root", opts.data_root)
     res = Resolved(RunSpec.probe("vpr-ff3d", descriptor, ff3d, dataset, sets, seed=None), registry)
-    ds = res.entries["dataset"].create(**res.overrides["dataset"])
+    cache = Cache(Path(opts.cache_dir) if opts.cache_dir else None)
+    ds = bound_dataset(res.entries["dataset"], res.overrides["dataset"], cache)
     queries = {q.name: q for q in ds.query_sequences()}
     if query not in queries:
         raise UserError(f"--query {query!r}: {dataset} has queries {', '.join(queries)}")
     seq = queries[query]
     k = int(k or res.core["references"]["k"])
     tol = tuple(ds.tolerances)
-    cache = Cache(Path(opts.cache_dir) if opts.cache_dir else None)
     desc = res.entries["descriptor"].create(**res.overrides["descriptor"])
     maps = ds.map_sequences()
     emit(f"aliasing: {dataset} query {query} ({len(seq)} frames) vs map {'+'.join(m.name for m in maps)}; "
