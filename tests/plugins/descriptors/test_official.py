@@ -270,13 +270,15 @@ def test_a_checkpoint_is_hashed_once_until_it_changes(tmp_path, monkeypatch):
     import hashlib
     import os
 
+    from topobench import hashing
     from topobench.plugins import weights
 
     f = tmp_path / "w.pt"
     f.write_bytes(b"a" * 1000)
     reads = []
     real_open = open
-    monkeypatch.setattr(weights, "open", lambda *a, **k: reads.append(a[0]) or real_open(*a, **k), raising=False)
+    # sha256_of reads through the package's one memoised file hash (topobench.hashing)
+    monkeypatch.setattr(hashing, "open", lambda *a, **k: reads.append(a[0]) or real_open(*a, **k), raising=False)
     first = weights.sha256_of(f)
     assert weights.sha256_of(f) == first == hashlib.sha256(b"a" * 1000).hexdigest() and len(reads) == 1
     f.write_bytes(b"b" * 1000)                       # same size, new content
