@@ -12,6 +12,7 @@ the run's estimates bit for bit, and its ``filter`` stage timer is the latency o
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,11 +76,21 @@ class FilterFixture:
         return {"filter": f, "references": dict(self.meta["references"]), "alignment": {"rotation": "positions",
                                                                                          "inlier_sigmas": 2.5}}
 
-    def topomap(self, map_type: Any):
-        """The recorded map as ``map_type`` (``ours``' :attr:`~topobench.harness.specs.Method.map_type`, the
-        topometric map)."""
+    def topomap(self, map_type: Any = None):
+        """The recorded map as ``map_type`` (default: ``ours``' :attr:`~topobench.harness.specs.Method.map_type`,
+        the topometric map)."""
+        map_type = map_type if map_type is not None else _builtin_registry().get("method", "ours").load().map_type
         return map_type(self.places, self.rep_place, self.rep_pose, self.rep_desc, None,
                        np.arange(len(self.rep_place)), images=[], meta=dict(self.meta.get("map", {})))
+
+
+@functools.cache
+def _builtin_registry() -> Any:
+    """The built-in plugin's registry, without entry points (a broken third-party plugin does not concern a
+    replay of ``ours``), built once per process."""
+    from topobench.harness.host.registry import build_registry
+
+    return build_registry(entry_points=False)
 
 
 @dataclass
@@ -96,11 +107,10 @@ def replay(fx: FilterFixture, *, n_particles: int | None = None, seed: int | Non
     ``appearance``: also evaluate ``log P(d_t | C_j)`` from a stored query descriptor inside the filter timer
     (the cost a run pays; the recorded values are still the ones used, so the estimates do not change).
     """
-    from topobench.harness.host.registry import get_registry
     from topobench.harness.running.timing import StageTimer
     from topobench.harness.specs import MethodContext, QueryFrame
 
-    method = get_registry().create("method", "ours")
+    method = _builtin_registry().create("method", "ours")
     m = fx.topomap(method.map_type)
     t_now = {"t": 0}
 
