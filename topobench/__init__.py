@@ -4,8 +4,14 @@ Importing this package is cheap: heavy dependencies (torch, model packages, matp
 only by the plugin or command that needs them.
 """
 
+import pluggy
+
 from topobench._version import __version__
-from topobench.harness.host.hookspecs import hookimpl  # ``@hookimpl def topobench_register(registry): ...``
+
+hookimpl = pluggy.HookimplMarker("topobench")
+"""Decorator for plugin hook implementations: ``@hookimpl def topobench_register(registry): ...`` (the hook
+specifications are :mod:`topobench.harness.host.hookspecs`). Defined here, so that importing the package or a
+plugin contract loads nothing of the harness."""
 
 __all__ = ["hookimpl", "__version__", "load_results", "load_frames", "run_grid", "GridOptions", "GridReport"]
 

@@ -6,14 +6,14 @@ from typing import TYPE_CHECKING
 
 import pluggy
 
+from topobench import hookimpl  # noqa: F401 - the marker of implementations, defined with the package
+
 if TYPE_CHECKING:
     import argparse
 
     from topobench.harness.specs import PluginRegistry
 
 hookspec = pluggy.HookspecMarker("topobench")
-hookimpl = pluggy.HookimplMarker("topobench")
-"""Decorator for plugin hook implementations (``topobench.hookimpl``): ``@hookimpl def topobench_register(...)``."""
 
 
 @hookspec
