@@ -60,3 +60,40 @@ def test_medians_and_bad_input(repo):
         perf_compare(repo, "no-such-rev", line=lambda _: None)
     with pytest.raises(UserError, match="must exceed 1"):
         perf_compare(repo, "HEAD", threshold=0.9, line=lambda _: None)
+
+
+LEAK = '''
+"""An editable install's finder (as setuptools writes one): any toypkg module it is asked for, from HEAD's tree."""
+import importlib.util
+import os
+import sys
+
+
+class _Editable:
+    def find_spec(self, name, path=None, target=None):
+        if name.startswith("toypkg."):
+            f = os.path.join(os.environ["HEAD_TREE"], *name.split(".")) + ".py"
+            if os.path.exists(f):
+                return importlib.util.spec_from_file_location(name, f)
+        return None
+
+
+sys.meta_path.append(_Editable())
+'''
+
+
+def test_a_module_the_base_lacks_is_not_served_from_the_working_tree(repo, tmp_path, monkeypatch):
+    """A benchmark of a module added (or moved) since the base is new there, even when an editable install's
+    finder would hand the base run the working tree's copy, which made the gate time the head against itself."""
+    (repo / "toypkg" / "extra.py").write_text(textwrap.dedent(FAST))
+    (repo / "benchmarks" / "test_bench_extra.py").write_text(
+        "from toypkg.extra import work\n\n\ndef test_extra(benchmark):\n    benchmark(work)\n")
+    leak = tmp_path / "leak"
+    leak.mkdir()
+    (leak / "leakfinder.py").write_text(LEAK)
+    monkeypatch.setenv("PYTHONPATH", str(leak))
+    monkeypatch.setenv("PYTEST_ADDOPTS", "-p leakfinder")
+    monkeypatch.setenv("HEAD_TREE", str(repo))
+    res = perf_compare(repo, "HEAD", threshold=1.3, rounds=1, package="toypkg", line=lambda _: None)
+    assert res.new == ["test_bench_extra.py::test_extra"]
+    assert "test_bench_extra.py::test_extra" not in res.ratios and "test_bench_toy.py::test_work" in res.ratios

@@ -3,7 +3,9 @@
 Absolute timings on shared CI machines are noise, so the gate is relative and same-job: REV is checked out
 into a temporary ``git worktree``, and the *same* benchmark files (this checkout's ``benchmarks/``) run
 against both revisions' code (``PYTHONPATH`` points at each tree), interleaved base/head/base/head so slow
-phases of the machine hit both. A benchmark fails when the ratio of its medians (head / base, pooled over
+phases of the machine hit both; each tree's modules load from that tree only (a module the base lacks is missing
+there, not served from the working tree by an editable install), so a benchmark of new or moved code counts as new
+instead of timing the head against itself. A benchmark fails when the ratio of its medians (head / base, pooled over
 the rounds) exceeds ``threshold`` **and** confirming reruns of just that benchmark agree (the median of
 :data:`CONFIRM_PAIRS` interleaved base/head pairs exceeds it too: measured here, identical code gave a
 "confirmed" 1.33× from a single pair, because this VM's noise hits whole processes). Each sample
@@ -47,12 +49,45 @@ class GateResult:
         return not self.failed
 
 
+#: a pytest plugin written for each suite run: ``package``'s modules come from ``code_root`` only
+_GUARD = '''"""Written by topobench's latency gate: modules of {package!r} load from {roots!r} only."""
+import importlib.machinery
+import sys
+
+
+class _FromRootOnly:
+    def find_spec(self, name, path=None, target=None):
+        if name != {package!r} and not name.startswith({package!r} + "."):
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is None or not (spec.origin or "").startswith({roots!r}):
+            raise ModuleNotFoundError(f"No module named {{name!r}} in {roots[0]}", name=name)
+        return spec
+
+
+sys.meta_path.insert(0, _FromRootOnly())
+'''
+GUARD_PLUGIN = "topobench_perf_guard"
+
+
 def run_suite(code_root: Path, bench_dir: Path, out_json: Path, *, select: str | None = None,
               min_time: float = 1e-3, max_time: float = 0.5, min_rounds: int = 5, extra: Sequence[str] = (),
               package: str | None = None) -> dict[str, list[float]]:
-    """Run the benchmarks in ``bench_dir`` against the code in ``code_root``; → {name: per-round seconds}."""
+    """Run the benchmarks in ``bench_dir`` against the code in ``code_root``; → {name: per-round seconds}.
+
+    With ``package``, its modules load from ``code_root`` only (a pytest plugin, :data:`_GUARD`, first on
+    ``sys.meta_path``): a module the tree lacks is missing there, so a benchmark of a module that is new, or that
+    moved since the base revision, fails to collect on the base and counts as new. Without the guard an editable
+    install's finder would serve that module from the working tree, and both sides would time the same code."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(code_root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    paths = [str(code_root)]
+    if package:
+        guard_dir = Path(tempfile.mkdtemp(prefix="guard-", dir=out_json.parent))
+        roots = tuple(dict.fromkeys(os.path.join(str(p), "") for p in (code_root, Path(code_root).resolve())))
+        (guard_dir / f"{GUARD_PLUGIN}.py").write_text(_GUARD.format(package=package, roots=roots))
+        paths.append(str(guard_dir))
+        extra = ("-p", GUARD_PLUGIN, *extra)
+    env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     # --import-mode=importlib: pytest must not prepend the benchmarks' package root to sys.path, or every
     # revision would import the checkout that holds the benchmark files instead of its own tree
     cmd = [sys.executable, "-m", "pytest", "-q", str(bench_dir), "--import-mode=importlib", "--benchmark-only",
@@ -134,7 +169,7 @@ def perf_compare(repo: Path, base_rev: str, *, bench_dir: Path | None = None, th
                 for c in range(CONFIRM_PAIRS):
                     again = {name: run_suite(root, bench_dir, Path(tmp) / f"confirm{c}-{name}.json",
                                              select=k.split("::")[-1].split("[")[0], min_time=min_time,
-                                             max_time=max_time, min_rounds=10)
+                                             max_time=max_time, min_rounds=10, package=package)
                              for name, root in (("base", base_tree), ("head", repo))}
                     ratio = compare_medians({k: again["base"].get(k, [])} if k in again["base"] else {},
                                             {k: again["head"].get(k, [])} if k in again["head"] else {}).get(k)
