@@ -1,6 +1,6 @@
 """``bench perf``: latency tools — the FF3D backend call (paper Table 3), the particle-filter step against
 N_p (``fig:particle_count_tradeoff``), the per-frame stage split, and the regression gate against a git
-revision (:mod:`topobench.harness.studies.perf`)."""
+revision (:mod:`topobench.harness.studies.gate`)."""
 
 from __future__ import annotations
 
@@ -200,7 +200,7 @@ def cmd_perf_frame(args: argparse.Namespace) -> int:
 def cmd_perf_compare(args: argparse.Namespace) -> int:
     from tabulate import tabulate
 
-    from topobench.harness.studies.perf import perf_compare
+    from topobench.harness.studies.gate import perf_compare
 
     res = perf_compare(Path(args.repo), args.base, bench_dir=Path(args.benchmarks) if args.benchmarks else None,
                        threshold=args.threshold, rounds=args.rounds, min_time=args.min_time, select=args.select,

@@ -6,7 +6,7 @@ import textwrap
 import pytest
 
 from topobench.harness.errors import UserError
-from topobench.harness.studies.perf import compare_medians, perf_compare
+from topobench.harness.studies.gate import compare_medians, perf_compare
 
 FAST = """
 import numpy as np
