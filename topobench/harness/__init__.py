@@ -4,7 +4,7 @@
 - ``host/``: the plugin host (hooks, registry) and the configuration (Table 1 defaults, validation).
 - ``store/``: what is kept on disk: the content-keyed cache, image keys, input stamps, result files.
 - ``running/``: planning and running grids: runner, plan, scheduler, Ray, lifecycle, progress, ``run_grid``.
-- ``studies/``: experiments made of many runs or replays: sweeps, aliasing, perf and the latency gate, the filter replay.
+- ``studies/``: experiments made of many runs or replays: sweeps, aliasing, perf and its gate, the filter replay.
 - ``commands/``: the library calls behind the remaining commands (leaderboard/plot/report, datasets, plugins, weights).
 
 Each room may import the rooms above it in this list (and specs/errors), never one below;
