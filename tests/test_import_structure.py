@@ -61,7 +61,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "datasets": ("contracts", "geometry", "hashing"),
     "plugins": ("topobench", "contracts", "geometry", "hashing", "localization", "datasets"),
     "testing": ("contracts", "geometry", "localization", "datasets"),
-    "harness.host": ("topobench", "_version", "contracts", "plugins"),
+    "harness.host": ("_version", "contracts", "plugins"),
     "harness.store": ("contracts", "harness.host", "hashing", "localization.images"),
     "harness.running": ("_version", "contracts", "harness.host", "harness.store", "metrics", "geometry",
                         "localization", "leaderboard"),
@@ -270,16 +270,10 @@ def may_import_line(doc: str) -> set[str]:
     """The backticked names of a room docstring's ``May import:`` sentence (``harness.`` dropped; ``specs`` and
     ``errors`` stand for the contracts)."""
     m = re.search(r"May import:(.*?)(?:\.\s*$|\.\s*\n\n|\Z)", doc, re.S)
-    names = {n.removeprefix("harness.") if n.startswith("harness.") and n.split(".")[1] not in ROOMS else n
-             for n in re.findall(r"``([^`]+)``", m.group(1))} if m else set()
     out = set()
-    for n in names:
-        if n in ("specs", "errors", "harness.specs", "harness.errors"):
-            out.add("contracts")
-        elif n in ROOMS:
-            out.add(f"harness.{n}")
-        else:
-            out.add(n.removeprefix("topobench."))
+    for n in re.findall(r"``([^`]+)``", m.group(1)) if m else []:
+        n = n.removeprefix("topobench.").removeprefix("harness.")
+        out.add("contracts" if n in ("specs", "errors") else f"harness.{n}" if n in ROOMS else n)
     return out
 
 

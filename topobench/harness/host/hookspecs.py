@@ -6,8 +6,6 @@ from typing import TYPE_CHECKING
 
 import pluggy
 
-from topobench import hookimpl  # noqa: F401 - the marker of implementations, defined with the package
-
 if TYPE_CHECKING:
     import argparse
 

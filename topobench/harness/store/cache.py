@@ -269,10 +269,8 @@ class Cache(ArtifactStore):
             if marker.read_text() != key:
                 problem = "key mismatch"
             elif (path / FILES_NAME).exists():
-                from topobench.harness.store.integrity import verified_hashes
-
                 want = json.loads((path / FILES_NAME).read_text())
-                got, _ = verified_hashes(path, list(want))
+                got, _ = integrity.verified_hashes(path, list(want))
                 for rel, (size, sha) in want.items():
                     if (path / rel).stat().st_size != size or got[rel] != sha:
                         problem = f"{rel} changed or truncated"
