@@ -7,8 +7,9 @@ phases of the machine hit both; each tree's modules load from that tree only (a 
 there, not served from the working tree by an editable install), so a benchmark of new or moved code counts as new
 instead of timing the head against itself. A benchmark fails when the ratio of its medians (head / base, pooled over
 the rounds) exceeds ``threshold`` **and** confirming reruns of just that benchmark agree (the median of
-:data:`CONFIRM_PAIRS` interleaved base/head pairs exceeds it too: measured here, identical code gave a
-"confirmed" 1.33× from a single pair, because this VM's noise hits whole processes). Each sample
+:data:`CONFIRM_PAIRS` pairs, base first and head first in turn, exceeds it too: measured here, identical code gave a
+"confirmed" 1.33× from a single pair, and 1.65× from three pairs that all ran the head second, because this VM's
+noise hits whole processes and its slow phases last minutes). Each sample
 lasts at least ``min_time`` seconds (pytest-benchmark batches sub-millisecond calls to reach it).
 """
 
@@ -26,8 +27,9 @@ from pathlib import Path
 
 from topobench.harness.errors import UserError
 
-#: interleaved base/head pairs of a confirming rerun; the median pair ratio must exceed the threshold
-CONFIRM_PAIRS = 3
+#: pairs of a confirming rerun, in alternating order (base first, then head first: ABBA); the median pair ratio
+#: must exceed the threshold
+CONFIRM_PAIRS = 4
 
 __all__ = ["run_suite", "compare_medians", "perf_compare", "GateResult"]
 
@@ -164,10 +166,14 @@ def perf_compare(repo: Path, base_rev: str, *, bench_dir: Path | None = None, th
                 line(f"  confirming {k} (ratio {res.ratios[k]:.2f})")
                 pair_ratios = []
                 for c in range(CONFIRM_PAIRS):
+                    # counterbalanced: a machine that drifts slower over the pairs (this VM's slow phases set in
+                    # and last for minutes) must not always penalise the side that runs second
+                    sides = (("base", base_tree), ("head", repo))
+                    sides = sides if c % 2 == 0 else sides[::-1]
                     again = {name: run_suite(root, bench_dir, Path(tmp) / f"confirm{c}-{name}.json",
                                              select=k.split("::")[-1].split("[")[0], min_time=min_time,
                                              max_time=max_time, min_rounds=10, package=package)
-                             for name, root in (("base", base_tree), ("head", repo))}
+                             for name, root in sides}
                     ratio = compare_medians({k: again["base"].get(k, [])} if k in again["base"] else {},
                                             {k: again["head"].get(k, [])} if k in again["head"] else {}).get(k)
                     if ratio is not None:
