@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from topobench.geometry import se2
+from topobench.leaderboard.escape import mathtext
 from topobench.localization.retrieval import retrieve, unit_rows
 
 __all__ = ["Episode", "aliased_frames", "find_episodes", "window_stats", "summarise", "plot_window_errors",
@@ -110,9 +111,9 @@ def plot_window_errors(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], e
                 ax.plot(x, y, lw=0.6, alpha=0.35, color=st["color"])
             x = runs[0][0]
             y = np.mean([r[1] for r in runs if len(r[1]) == len(x)], axis=0)
-            ax.plot(x, y, lw=1.8, label=f"{name} (mean of {len(runs)} seeds)", **st)
+            ax.plot(x, y, lw=1.8, label=f"{mathtext(name)} (mean of {len(runs)} seeds)", **st)
         else:
-            ax.plot(*runs[0], lw=1.5, label=name, **st)
+            ax.plot(*runs[0], lw=1.5, label=mathtext(name), **st)
     ax.set_xlabel("query frame")
     ax.set_ylabel("$e_p$ [m]")
     ax.set_xlim(*episode.window)
@@ -138,10 +139,10 @@ def plot_references(query_image: np.ndarray, rows: dict[str, tuple[list[np.ndarr
             ax.axis("off")
             if c == 0:
                 ax.imshow(query_image)
-                ax.set_title(f"query — {name}", fontsize=7)
+                ax.set_title(f"query — {mathtext(name)}", fontsize=7)
             elif c - 1 < len(imgs):
                 ax.imshow(imgs[c - 1])
-                ax.set_title(caps[c - 1], fontsize=7)
+                ax.set_title(mathtext(caps[c - 1]), fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
     return save_figure(plt, fig, path)

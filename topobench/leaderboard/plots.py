@@ -17,6 +17,7 @@ import numpy as np
 
 from topobench.harness.errors import UserError
 from topobench.harness.store.results import RunResult
+from topobench.leaderboard.escape import mathtext as _t
 
 __all__ = ["new_figure", "save_figure", "plot_trajectory", "plot_errors_over_frames", "plot_recall", "plot_topomap",
            "plot_sweep", "plot_tradeoff", "recall_curve", "run_label"]
@@ -47,7 +48,8 @@ def save_figure(plt, fig, path: Path) -> Path:
 
 
 def run_label(r: RunResult, fields: Sequence[str] = ("method",)) -> str:
-    return " / ".join(str(r.run.get(f) if r.run.get(f) is not None else "-") for f in fields)
+    """The run's ``fields`` joined by `` / ``, as figure text (:func:`~topobench.leaderboard.escape.mathtext`)."""
+    return _t(" / ".join(str(r.run.get(f) if r.run.get(f) is not None else "-") for f in fields))
 
 
 def _evaluated(r: RunResult):
@@ -76,7 +78,7 @@ def plot_trajectory(result: RunResult, path: Path, clip: float | None = None) ->
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     m = result.metrics
-    ax.set_title(f"{run_label(result, ('method', 'descriptor', 'ff3d'))} — {result.run['query']}, "
+    ax.set_title(f"{run_label(result, ('method', 'descriptor', 'ff3d'))} — {_t(result.run['query'])}, "
                  f"seed {result.run.get('seed')}\nAUC {m['auc']:.3f}, e_p median {m['ep_median']:.2f} m", fontsize=9)
     ax.legend(loc="best", fontsize=8)
     return save_figure(plt, fig, path)
@@ -104,7 +106,7 @@ def plot_errors_over_frames(results: Sequence[RunResult], path: Path, fields: Se
     ax.set_xlabel("query frame index")
     ax.set_ylabel("position error [m]")
     ds, q = next(iter(queries))
-    ax.set_title(f"{ds}: {q}", fontsize=10)
+    ax.set_title(_t(f"{ds}: {q}"), fontsize=10)
     ax.legend(fontsize=8)
     return save_figure(plt, fig, path)
 
@@ -142,7 +144,7 @@ def plot_recall(results: Iterable[RunResult], path: Path, fields: Sequence[str] 
                 q_curves.append(np.mean(curves, 0))
             curve = np.mean(q_curves, 0)
             area = float(np.trapezoid(curve, lam))
-            label = " / ".join("-" if v is None else str(v) for v in gkey)
+            label = _t(" / ".join("-" if v is None else str(v) for v in gkey))
             ax.plot(lam, curve, lw=1.5, label=f"{label} (AUC {area:.3f})")
         any_run = next(iter(next(iter(by_group.values())).values()))[0]
         r_tol, d_tol = any_run.metrics["tolerance_r"], any_run.metrics["tolerance_delta"]
@@ -150,7 +152,7 @@ def plot_recall(results: Iterable[RunResult], path: Path, fields: Sequence[str] 
         ax.set_ylabel("R_loc")
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
-        ax.set_title(ds, fontsize=10)
+        ax.set_title(_t(ds), fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
     return save_figure(plt, fig, path)
@@ -217,14 +219,14 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], param: str, path: Path, metric
             pts = sorted(((key[1], cell[metric]) for key, cell in agg.items() if key[0] == g and key[-1] == ds),
                          key=lambda p: values.index(p[0]))
             xs = [p[0] if numeric else values.index(p[0]) for p in pts]
-            ax.plot(xs, [p[1] for p in pts], "o-", label=str(g))
+            ax.plot(xs, [p[1] for p in pts], "o-", label=_t(g))
         if numeric and min(values) > 0 and max(values) / min(values) >= 10:
             ax.set_xscale("log")
         if not numeric:
-            ax.set_xticks(range(len(values)), [str(v) for v in values])
-        ax.set_xlabel(param)
-        ax.set_ylabel(metric)
-        ax.set_title(ds, fontsize=10)
+            ax.set_xticks(range(len(values)), [_t(v) for v in values])
+        ax.set_xlabel(_t(param))
+        ax.set_ylabel(_t(metric))
+        ax.set_title(_t(ds), fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return save_figure(plt, fig, path)
@@ -240,7 +242,7 @@ def plot_tradeoff(points: Mapping[str, tuple[float, float]], path: Path, xlabel:
     ax = fig.add_subplot(1, 1, 1)
     for name, (x, y) in sorted(points.items()):
         ax.plot([x], [y], "o", color="tab:blue")
-        ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        ax.annotate(_t(name), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     if logx:
         ax.set_xscale("log")
     ax.set_xlabel(xlabel)

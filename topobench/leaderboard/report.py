@@ -6,12 +6,15 @@ reflows on a phone (viewport meta, scrollable tables, images scaled to the width
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import html
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
 
 from topobench.harness.store.results import RunResult
+from topobench.leaderboard.escape import cell
 
 __all__ = ["write_report"]
 
@@ -27,6 +30,11 @@ th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}th{background:#f
 img{max-width:100%;height:auto;border:1px solid #eee}
 .note{color:#555;font-size:.85em}
 """
+#: The page runs no script and loads only its own figures and its inline style sheet (by its hash): a name in
+#: the results that slipped past the escaping still could not run or fetch anything.
+CSP = ("default-src 'none'; img-src 'self' data:; "
+       f"style-src 'sha256-{base64.b64encode(hashlib.sha256(_CSS.encode()).digest()).decode()}'; "
+       "base-uri 'none'; form-action 'none'")
 
 
 def _tables_html(text: str, labels: int = 2) -> str:
@@ -50,12 +58,13 @@ def write_report(results: Sequence[RunResult], path: Path, title: str = "topoben
     files.mkdir(parents=True, exist_ok=True)
     results = [r for r in results if r.status == "ok"]
     df = results_frame(results)
+    datasets = ", ".join(cell(d, "html") for d in sorted(df["dataset"].unique()))
     parts = [f"<h1>{html.escape(title)}</h1>",
-             f'<p class="note">{len(results)} runs; datasets: {", ".join(sorted(df["dataset"].unique()))}; '
+             f'<p class="note">{len(results)} runs; datasets: {datasets}; '
              "aggregation: runs → mean over seeds per query → equal-weight mean over a dataset's queries.</p>"]
-    note = tolerance_note(df)
+    note = tolerance_note(df, "html")
     if note:
-        parts.append(f'<p class="note">{html.escape(note)}</p>')
+        parts.append(f'<p class="note">{note}</p>')
 
     parts.append("<h2>Leaderboard (paper Table 2 layout)</h2>")
     by = ["method"] + [f for f in ("descriptor", "ff3d") if df[f].nunique(dropna=False) > 1]
@@ -81,7 +90,7 @@ def write_report(results: Sequence[RunResult], path: Path, title: str = "topoben
             parts.append(f'<p class="note">… {len(by_query) - k} more queries not shown.</p>')
             break
         img = plot_errors_over_frames(list(runs.values()), files / f"errors_{_slug(ds)}_{_slug(q)}.png", fields=by)
-        parts.append(f"<h3>{html.escape(ds)}: {html.escape(q)}</h3>" + _img(img, path, f"errors on {q}"))
+        parts.append(f"<h3>{cell(ds, 'html')}: {cell(q, 'html')}</h3>" + _img(img, path, f"errors on {q}"))
 
     parts.append("<h2>Trajectories (best run of each group)</h2>")
     best: dict[tuple, RunResult] = {}
@@ -92,10 +101,11 @@ def write_report(results: Sequence[RunResult], path: Path, title: str = "topoben
     for key, r in sorted(best.items(), key=lambda kv: str(kv[0])):
         name = "_".join(_slug(v) for v in key)
         img = plot_trajectory(r, files / f"trajectory_{name}.png")
-        parts.append(f"<h3>{html.escape(' / '.join(map(str, key)))}: {html.escape(r.run['query'])}, seed "
+        parts.append(f"<h3>{cell(' / '.join(map(str, key)), 'html')}: {cell(r.run['query'], 'html')}, seed "
                      f"{r.run.get('seed')}</h3>" + _img(img, path, "trajectory"))
 
     page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<meta http-equiv=\"Content-Security-Policy\" content=\"{CSP}\">"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n"
             + "\n".join(parts) + "\n</body></html>\n")
@@ -105,7 +115,7 @@ def write_report(results: Sequence[RunResult], path: Path, title: str = "topoben
 
 def _img(img: Path, page: Path, alt: str) -> str:
     rel = img.relative_to(page.parent).as_posix()
-    return f'<p><img src="{html.escape(rel)}" alt="{html.escape(alt)}" loading="lazy"></p>'
+    return f'<p><img src="{html.escape(rel)}" alt="{cell(alt, "html")}" loading="lazy"></p>'
 
 
 def _slug(v: object) -> str:

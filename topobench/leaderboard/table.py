@@ -10,6 +10,7 @@ import pandas as pd
 
 from topobench.harness.errors import UserError
 from topobench.harness.store.results import RunResult
+from topobench.leaderboard import escape as esc
 from topobench.metrics import aggregate
 
 __all__ = ["results_frame", "leaderboard", "render", "matrix", "render_matrix", "tolerance_note", "COLUMNS",
@@ -91,16 +92,17 @@ def _check_tolerances(df: pd.DataFrame) -> None:
                             "AUCs cannot be aggregated (rerun them, or filter with --where)")
 
 
-def tolerance_note(df: pd.DataFrame) -> str | None:
-    """A note when several datasets with different tolerances are shown side by side."""
+def tolerance_note(df: pd.DataFrame, fmt: str = "plain") -> str | None:
+    """A note when several datasets with different tolerances are shown side by side, escaped for ``fmt``
+    (it names the datasets)."""
     if "tolerance_r" not in df or df["dataset"].nunique() < 2:
         return None
     tol = df.groupby("dataset")[["tolerance_r", "tolerance_delta"]].first()
     if len({tuple(v) for v in tol.to_numpy()}) < 2:
         return None
     shown = "; ".join(f"{d}: ({r:g} m, {t:g}°)" for d, (r, t) in tol.iterrows())
-    return (f"note: datasets use different tolerances ({shown}); each AUC uses its dataset's own, AUC_avg "
-            "averages those AUCs, and errors in metres are never averaged across datasets")
+    return esc.cell(f"note: datasets use different tolerances ({shown}); each AUC uses its dataset's own, AUC_avg "
+            "averages those AUCs, and errors in metres are never averaged across datasets", fmt)
 
 
 def _filter(df: pd.DataFrame, where: dict[str, str] | None) -> pd.DataFrame:
@@ -186,9 +188,13 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
     if fmt == "json":
         return json.dumps(table.to_dict("records"), indent=1, default=float)
     if fmt == "csv":
-        return table.to_csv(index=False)
+        return _csv(table)
     columns = dict(COLUMNS) | {k: v for k, v in LATENCY_COLUMNS.items() if k in table}
     shown = table.astype(object)
+    for col in table.columns:     # the names (dataset, the --by fields): data, escaped for the format
+        if col not in columns:
+            shown[col] = [v if v is None or isinstance(v, (bool, float, int)) else esc.cell(v, fmt)
+                          for v in table[col]]
     underline = set()
     if "keeps_images" in table:
         for _, idx in table.groupby("dataset").groups.items():
@@ -209,10 +215,12 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
                 if f"{col}_lo" in table:
                     txt += f" [{_fmt(col, table.loc[i, f'{col}_lo'])}, {_fmt(col, table.loc[i, f'{col}_hi'])}]"
                 shown.loc[i, col] = txt
-    shown = shown.rename(columns=columns)
+    # the field names are data too; the metric headers are ours (in LaTeX their "_" and "%" are escaped)
+    shown = shown.rename(columns={c: esc.cell(c, fmt) if c not in columns else esc.cell(columns[c], fmt)
+                                  if fmt == "latex" else columns[c] for c in shown.columns})
     from tabulate import tabulate
 
-    hidden = [c for c in table.columns if c in ("incomplete", "keeps_images", "ff3d_cached")
+    hidden = [esc.cell(c, fmt) for c in table.columns if c in ("incomplete", "keeps_images", "ff3d_cached")
               or c.endswith(("_lo", "_hi"))]
     text = tabulate(shown.drop(columns=hidden), headers="keys", tablefmt=_TABLEFMT[fmt], showindex=False,
                     disable_numparse=True)
@@ -228,6 +236,15 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
         sep = "<br>\n" if fmt == "html" else "\n"
         text += "\n\n" + sep.join(notes)
     return text
+
+
+def _csv(table: pd.DataFrame) -> str:
+    """CSV whose text cells and headers cannot act as spreadsheet formulas (:func:`escape.csv_cell`)."""
+    out = table.copy()
+    for col in out.columns:
+        if not pd.api.types.is_numeric_dtype(out[col]) and not pd.api.types.is_bool_dtype(out[col]):
+            out[col] = [esc.csv_cell(v) for v in out[col]]
+    return out.rename(columns=esc.csv_cell).to_csv(index=False)
 
 
 def matrix(df: pd.DataFrame, rows: str = "descriptor", cols: str = "ff3d", metric: str = "auc_avg",
@@ -290,14 +307,14 @@ def render_matrix(mats: dict[str, pd.DataFrame], fmt: str = "markdown") -> str:
     for method, t in mats.items():
         metric = t.attrs.get("metric", "auc_avg")
         if fmt == "csv":
-            parts.append(t.assign(method=method).reset_index().to_csv(index=False))
+            parts.append(_csv(t.assign(method=method).reset_index()))
             continue
         lower = metric in LOWER_IS_BETTER
         finite = t.to_numpy()[np.isfinite(t.to_numpy(dtype=float))]
         best = (finite.min() if lower else finite.max()) if finite.size else np.nan
         body = []
         for r in t.index:
-            line = [r]
+            line = [esc.cell(r, fmt)]
             for c in t.columns:
                 v = t.loc[r, c]
                 txt = _fmt(metric, v) if pd.notna(v) else "–"
@@ -306,8 +323,10 @@ def render_matrix(mats: dict[str, pd.DataFrame], fmt: str = "markdown") -> str:
                 n = t.attrs.get("runs", {}).get((r, c))
                 line.append(f"{txt} ({n})" if n and fmt != "latex" else txt)
             body.append(line)
-        head = [f"{t.index.name} \\ {t.columns.name}", *t.columns]
-        title = f"{method}: {metric} (runs per cell in parentheses)"
+        slash = r"\textbackslash{}" if fmt == "latex" else "\\"
+        head = [f"{esc.cell(t.index.name, fmt)} {slash} {esc.cell(t.columns.name, fmt)}",
+                *(esc.cell(c, fmt) for c in t.columns)]
+        title = esc.cell(f"{method}: {metric} (runs per cell in parentheses)", fmt)
         table = tabulate(body, headers=head, tablefmt=_TABLEFMT.get(fmt, "github"), disable_numparse=True)
         parts.append({"markdown": f"**{title}**\n\n{table}", "html": f"<h3>{title}</h3>\n{table}"}.get(
             fmt, f"{title}\n{table}"))

@@ -97,7 +97,7 @@ def leaderboard(paths: Sequence[PathLike], *, by: Sequence[str] = ("method",), w
         raise UserError(f"--ci {ci:g}: expected a confidence level in (0, 100), e.g. 95")
     table = T.leaderboard(df, by=list(by), where=where, latency=latency, ci=ci)
     text = T.render(table, fmt, by=list(by))
-    note = T.tolerance_note(df)
+    note = T.tolerance_note(df, fmt)
     if note and fmt not in ("csv", "json"):
         text += "\n\n" + note
     return Leaderboard(text, table=table)
