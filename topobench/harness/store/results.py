@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -178,10 +179,47 @@ def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+#: The closed range of each stored metric (paper ``sec:experiments:metrics``: errors are distances and absolute
+#: angles, the AUC a fraction); a value outside it is a malformed file. ``tolerance_*`` must also be above 0.
+METRIC_RANGES = {**{k: (0.0, math.inf) for k in ("ep_mean", "ep_median", "ep_p90", "map_size_mib", "tolerance_r")},
+                 **{k: (0.0, 180.0) for k in ("eth_mean", "eth_median", "eth_p90", "tolerance_delta")},
+                 "auc": (0.0, 1.0), "n_frames": (0, 10**9), "fallback": (0, 10**9), "metric_failed": (0, 10**9)}
+#: The counts among them (whole numbers)
+COUNT_KEYS = ("n_frames", "fallback", "metric_failed")
+#: No stored number (any metric, any timing, the seed) is larger than this in magnitude: a 400-digit integer
+#: is a forged or corrupt file, and would overflow every float conversion of the readers
+MAX_MAGNITUDE = 1e15
+
+
+def _check_ranges(file: Path, data: dict[str, Any]) -> None:
+    """Out-of-range values are malformed files: each metric within :data:`METRIC_RANGES` (finite where it has a
+    range), counts whole, timings finite and not negative, nothing over :data:`MAX_MAGNITUDE`."""
+    seed = data["run"]["seed"]
+    if seed is not None and not 0 <= seed < 2**63:
+        raise UserError(f"{file}: malformed result, run.seed is {_short(seed)}, expected an integer in [0, 2^63)")
+    for section in ("metrics", "timing"):
+        for k, v in data[section].items():
+            if v is None:
+                continue
+            if (isinstance(v, int) or math.isfinite(v)) and abs(v) > MAX_MAGNITUDE:
+                raise UserError(f"{file}: malformed result, {section}.{k} is {_short(v)}, out of any plausible range")
+            lo, hi = METRIC_RANGES.get(k, (-math.inf, math.inf)) if section == "metrics" else (0.0, math.inf)
+            if section == "timing" or k in METRIC_RANGES:
+                if not math.isfinite(v) or not lo <= v <= hi or (k.startswith("tolerance") and v == 0):
+                    raise UserError(f"{file}: malformed result, {section}.{k} is {_short(v)}, expected "
+                                    f"{'a whole number' if k in COUNT_KEYS else 'a number'} in [{lo:g}, {hi:g}]"
+                                    f"{' and above 0' if k.startswith('tolerance') else ''}")
+                if k in COUNT_KEYS and not float(v).is_integer():
+                    raise UserError(f"{file}: malformed result, {section}.{k} is {v!r}, expected a whole number")
+
+
+def _short(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 24 else f"{text[:12]}…({len(text)} digits)"
+
+
 def _check_types(file: Path, data: dict[str, Any]) -> None:
     """Wrong types and non-finite metrics are malformed files, named with the offending key."""
-    import math
-
     run = data["run"]
     for k in ("method", "descriptor", "dataset", "query"):
         if not isinstance(run[k], str):
@@ -197,7 +235,7 @@ def _check_types(file: Path, data: dict[str, Any]) -> None:
             continue
         if not _number(v):
             raise UserError(f"{file}: malformed result, metrics.{k} is {v!r}, expected a number")
-        if k in METRIC_KEYS and not math.isfinite(v):
+        if k in METRIC_KEYS and not isinstance(v, int) and not math.isfinite(v):
             raise UserError(f"{file}: malformed result, metrics.{k} is {v!r}, expected a finite number")
     for k, v in data["timing"].items():
         if v is not None and not _number(v):
@@ -233,6 +271,7 @@ def read_result(path: Path) -> RunResult:
     if missing:
         raise UserError(f"{file}: malformed result, run lacks {', '.join(missing)}")
     _check_types(file, data)
+    _check_ranges(file, data)
     return RunResult(data["run"], data["metrics"], data["timing"], data["provenance"],
                      data.get("status", "ok"), list(data.get("notes", [])), file.parent)
 
