@@ -34,4 +34,6 @@ def cmd_cache(args: argparse.Namespace) -> int:
             print("  (empty)")
     else:
         print(f"cleared {cache.clear(args.kind)}")
+        if cache.kept:
+            print(f"kept {len(cache.kept)} files that the cache did not write (e.g. {cache.kept[0]})")
     return 0

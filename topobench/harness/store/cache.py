@@ -25,11 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from topobench import hashing
 from topobench.harness.specs import ArtifactStore, default_cache_dir, key_of  # noqa: F401 - re-exported
-from topobench.harness.store import integrity
+from topobench.harness.store import integrity, ownership
 from topobench.harness.store.integrity import hash_file  # noqa: F401 - re-exported (the cache's historical name)
 
-__all__ = ["Cache", "default_cache_dir", "hash_bytes", "hash_file", "key_of", "KNOWN_KINDS", "FILES_NAME"]
+__all__ = ["Cache", "default_cache_dir", "hash_bytes", "hash_file", "key_of", "KNOWN_KINDS", "FILES_NAME", "MARKER"]
+
+MARKER = ownership.MARKER
 
 #: The kinds of entries topobench itself stores (``bench cache clear --kind`` accepts these and any other
 #: kind a plugin has created under the cache root).
@@ -41,6 +44,17 @@ FILES_NAME = ".files.json"
 NOCACHE_PREFIX = "topobench-nocache-"
 _NOCACHE_DIRS: list[Path] = []
 _REPORTED: set[tuple[str, str]] = set()
+#: path → stat signature of the array entries whose checksum this process verified
+_VERIFIED: dict[str, tuple] = {}
+
+
+def _unchecked(kind: str) -> None:
+    """Say once per process and kind that entries without a content checksum are recomputed (an older
+    topobench wrote them, or someone rewrote them without it: either way they cannot be trusted)."""
+    if (kind, "") not in _REPORTED:
+        _REPORTED.add((kind, ""))
+        print(f"warning: cache: recomputing {kind} entries stored without a content checksum (written by an "
+              "older topobench, or rewritten)", file=sys.stderr)
 
 
 def _remove_nocache_dirs() -> None:
@@ -168,7 +182,14 @@ class Cache(ArtifactStore):
         self.enabled = enabled
         self.overwrite = overwrite
         self.hits = 0
+        self.kept: list[Path] = []
         self.misses = 0
+
+    def directory(self, kind: str) -> Path:
+        """The directory of the entries of ``kind`` (not created); the root is marked as a cache and the kind
+        listed as the cache's own (:func:`~topobench.harness.store.ownership.mark`)."""
+        ownership.mark(self.root, kind)
+        return self.root / kind
 
     def verified_hashes(self, directory: Path, files: Iterable[str]) -> tuple[dict[str, str], dict[str, str]]:
         """:func:`~topobench.harness.store.integrity.verified_hashes`: each file's sha256, reused from the
@@ -195,6 +216,7 @@ class Cache(ArtifactStore):
         try:
             with open(path, "rb", buffering=0) as fh:
                 blob = fh.readall()
+                sig = hashing.stat_signature(os.fstat(fh.fileno()))
         except OSError:
             return None
         try:
@@ -202,8 +224,18 @@ class Cache(ArtifactStore):
             if out is None:    # not the plain layout np.savez writes: numpy's reader
                 with np.load(io.BytesIO(blob), allow_pickle=False) as data:
                     out = {k: data[k] for k in data.files}
-            if str(out.pop("__key__", "")) != key:
+            if str(out.get("__key__", "")) != key:
                 raise ValueError("key mismatch")
+            want = str(out.pop("__sha256__", ""))
+            if _VERIFIED.get(path) != sig:   # once per process per entry (while its file is unchanged)
+                if not want:
+                    Path(path).unlink(missing_ok=True)
+                    _unchecked(kind)
+                    return None
+                if integrity.arrays_sha256(out) != want:
+                    raise ValueError("content checksum mismatch: rewritten under its key")
+                _VERIFIED[path] = sig
+            del out["__key__"]
         except Exception as exc:  # noqa: BLE001 - corrupt entry: drop it and recompute
             Path(path).unlink(missing_ok=True)
             self.report(kind, key, f"{type(exc).__name__}: {exc}")
@@ -215,9 +247,11 @@ class Cache(ArtifactStore):
         if not self.enabled:
             return
         path = self._path(kind, key)
+        ownership.mark(self.root)
         path.parent.mkdir(parents=True, exist_ok=True)
         buf = io.BytesIO()
-        np.savez(buf, __key__=np.array(key), **arrays)
+        stored = {"__key__": np.array(key), **arrays}
+        np.savez(buf, __sha256__=np.array(integrity.arrays_sha256(stored)), **stored)
         fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
         try:
             with os.fdopen(fd, "wb") as fh:
@@ -292,6 +326,7 @@ class Cache(ArtifactStore):
             _NOCACHE_DIRS.append(tmp)
             fill(tmp)
             return tmp
+        ownership.mark(self.root)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=path.parent))
         try:
@@ -355,8 +390,10 @@ class Cache(ArtifactStore):
         return sorted(set(KNOWN_KINDS) | set(present))
 
     def clear(self, kind: str | None = None) -> Path:
-        """Delete every entry, or those of one ``kind`` (a name from :meth:`kinds`, never a path); returns
-        what was removed."""
+        """Delete every entry the cache wrote (:mod:`~topobench.harness.store.ownership`), or those of one
+        ``kind`` (a name from :meth:`kinds`, never a path); returns what was cleared, and keeps in ``kept`` the
+        files found there that the cache did not write (left in place). An unmarked folder holding such files is
+        refused (:class:`UserError`), nothing deleted."""
         from topobench.harness.errors import UserError
 
         if self.root.exists() and not self.root.is_dir():
@@ -369,13 +406,5 @@ class Cache(ArtifactStore):
                 close = difflib.get_close_matches(kind, kinds, n=2, cutoff=0.5)
                 hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
                 raise UserError(f"--kind {kind!r}: not a cache kind.{hint} Kinds: {', '.join(kinds)}.")
-        targets = [self.root / k for k in ([kind] if kind else self.kinds())]
-        for target in targets:
-            try:
-                if target.is_symlink():
-                    target.unlink()
-                elif target.exists():
-                    shutil.rmtree(target)
-            except OSError as exc:
-                raise UserError(f"cannot clear {target}: {exc.strerror or exc}") from None
+        self.kept = ownership.clear(self.root, kind)
         return self.root / kind if kind else self.root

@@ -116,6 +116,10 @@ class ImageKeys:
         if not self.persistent:
             self._new.clear()
             return
+        if self._new:
+            from topobench.harness.store.ownership import mark
+
+            mark(self.cache.root)
         for shard, entries in self._new.items():
             path = self._path(shard)
             try:

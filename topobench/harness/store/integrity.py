@@ -14,13 +14,14 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 from topobench import hashing
 from topobench.hashing import file_sha256, hash_file, is_memoised  # noqa: F401 - re-exported
 
-__all__ = ["file_sha256", "is_memoised", "json_dict", "verified_hashes", "STAMP_NAME", "code_sha256"]
+__all__ = ["file_sha256", "is_memoised", "json_dict", "verified_hashes", "STAMP_NAME", "code_sha256", "arrays_sha256"]
 
 STAMP_NAME = ".sha256-stamp.json"
 
@@ -76,6 +77,19 @@ def verified_hashes(root: Path, rels: Iterable[str], stamp: Path | None = None
         except OSError:  # a read-only copy of the data: verify every time, store nothing
             Path(locals().get("tmp", stamp_path.parent / ".none")).unlink(missing_ok=True)
     return hashes, previous
+
+
+def arrays_sha256(arrays: Mapping[str, Any]) -> str:
+    """The content checksum of a cache entry's arrays: sha256 over each array's name, dtype, shape and bytes, in
+    name order (a rewrite of any value, shape or type changes it)."""
+    import numpy as np
+
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def forget(root: Path) -> None:
