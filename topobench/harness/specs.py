@@ -19,39 +19,42 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = [
-    "Descriptor",
-    "FF3DModel",
-    "FF3DFailure",
-    "FF3DOutput",
-    "Dataset",
-    "Sequence",
-    "Frame",
-    "QueryFrame",
-    "Method",
-    "DeployableMap",
-    "Estimate",
-    "MethodContext",
-    "load_image",
-    "directory_size",
-    "Spec",
-    "Progress",
-    "ArtifactStore",
-    "PluginContext",
-    "default_context",
-    "PluginRegistry",
-    "key_of",
-    "default_cache_dir",
-]
+__all__ = ["Descriptor", "FF3DModel", "FF3DFailure", "FF3DOutput", "Dataset", "Sequence", "Frame", "QueryFrame",
+           "Method", "DeployableMap", "Estimate", "MethodContext", "load_image", "directory_size", "Spec", "Progress",
+           "ArtifactStore", "PluginContext", "default_context", "PluginRegistry", "key_of", "default_cache_dir"]
+
+
+#: The most pixels an image file may declare (2^27, e.g. 16384×8192; a decompression bomb claims 30000×30000).
+MAX_IMAGE_PIXELS = 2**27
+
+
+def _check_size(path: str | os.PathLike[str]) -> None:
+    """``ValueError`` when a PNG's IHDR or a JPEG's SOF segment declares over :data:`MAX_IMAGE_PIXELS` (no decode)."""
+    with open(path, "rb") as fh:
+        head, size = fh.read(24), None
+        if head[:8] == b"\x89PNG\r\n\x1a\n":
+            size = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+        fh.seek(2)
+        while size is None and head[:2] == b"\xff\xd8" and len(seg := fh.read(4)) == 4 and seg[0] == 0xFF:
+            if 0xC0 <= seg[1] <= 0xCF and seg[1] not in (0xC4, 0xC8, 0xCC):
+                size = int.from_bytes((sof := fh.read(5))[3:5], "big"), int.from_bytes(sof[1:3], "big")
+            else:
+                fh.seek(int.from_bytes(seg[2:4], "big") - 2, 1)
+    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise ValueError(f"image {path}: {size[0]}×{size[1]} pixels, over the limit of {MAX_IMAGE_PIXELS}")
 
 
 def load_image(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
-    """Load an image file as an H×W×3 uint8 RGB array."""
+    """Load an image file as an H×W×3 uint8 RGB array (its size checked first: :func:`_check_size`). A 16-bit
+    file keeps its values when all fit 8 bits (OpenCV's high byte would be black), else is scaled by 255/65535."""
     import cv2
 
-    img = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR)
+    _check_size(path)
+    img = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH)
     if img is None:
         raise FileNotFoundError(f"cannot read image {path}")
+    if img.dtype != np.uint8:
+        img = img.astype(np.uint8) if img.max() < 256 else np.round(img / 257.0).astype(np.uint8)
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
@@ -145,11 +148,8 @@ class ArtifactStore:
         class keeps no previous check, so its second dict is empty."""
         hashes = {}
         for rel in files:
-            h = hashlib.sha256()
             with open(os.path.join(directory, rel), "rb") as fh:
-                for chunk in iter(lambda: fh.read(1 << 20), b""):
-                    h.update(chunk)
-            hashes[rel] = h.hexdigest()
+                hashes[rel] = hashlib.file_digest(fh, "sha256").hexdigest()
         return hashes, {}
 
     def forget(self, directory: Path) -> None:

@@ -12,10 +12,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from topobench.harness.specs import MAX_IMAGE_PIXELS, load_image
 from topobench.hashing import file_sha256
 
-__all__ = ["resize_with_intrinsics", "encode_jpeg", "decode_image", "LazyImage", "as_array", "resize_lazy",
-           "query_image", "file_source"]
+__all__ = ["resize_with_intrinsics", "encode_jpeg", "decode_image", "MAX_IMAGE_PIXELS", "LazyImage", "as_array",
+           "resize_lazy", "query_image", "file_source"]
 
 
 class LazyImage:
@@ -135,8 +136,9 @@ def encode_jpeg(image: NDArray[np.uint8], quality: int = 95) -> bytes:
     return buf.tobytes()
 
 
-def decode_image(path) -> NDArray[np.uint8]:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(f"cannot read image {path}")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+def decode_image(path: str | Path) -> NDArray[np.uint8]:
+    """An image file as H×W×3 uint8 RGB, decoded exactly as a dataset's frames are
+    (:func:`topobench.harness.specs.load_image`): a header declaring more than :data:`MAX_IMAGE_PIXELS` is a
+    ``ValueError`` before any decode (a decompression bomb), a 16-bit file keeps its values when all fit 8 bits
+    (else it is scaled by 255/65535)."""
+    return load_image(path)

@@ -38,9 +38,11 @@ def pixel_hash(a: np.ndarray) -> str:
 
 
 def _version_key() -> str:
+    """What the stored keys depend on besides a file's bytes: the decoder (2: ``load_image`` keeps the values of
+    16-bit files, which version 1 decoded to black) and OpenCV's version."""
     import cv2
 
-    return hashlib.sha256(f"image-keys 1 opencv {cv2.__version__}".encode()).hexdigest()[:16]
+    return hashlib.sha256(f"image-keys 2 opencv {cv2.__version__}".encode()).hexdigest()[:16]
 
 
 class ImageKeys:
