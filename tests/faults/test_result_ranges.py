@@ -4,7 +4,10 @@ before, ``ep_mean = -3`` was rendered in bold as the best."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 
 import numpy as np
 import pandas as pd
@@ -44,6 +47,7 @@ BAD = {
     "infinite-time": ("timing", "ff3d_s", float("inf")),
     "huge-time": ("timing", "filter_s", 10 ** 400),
     "huge-seed": ("run", "seed", 10 ** 400),
+    "negative-seed": ("run", "seed", -5),
 }
 
 
@@ -72,3 +76,56 @@ def test_values_at_the_ends_of_their_ranges_are_accepted(tmp_path, bench):
     proc = bench("leaderboard", out)
     assert proc.returncode == 0, proc.stderr
     assert "1.000" in proc.stdout and "180.000" in proc.stdout
+
+
+# ------------------------------------------------------------------------------- files that are not results
+@contextlib.contextmanager
+def deadline(seconds: int):
+    """Turn a hang into a failure: SIGALRM interrupts a blocked read."""
+    def expire(*_):
+        raise TimeoutError(f"the reader hung for {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _replace(path, how: str) -> None:
+    path.unlink()
+    if how == "fifo":
+        os.mkfifo(path)
+    elif how == "dev-zero":
+        path.symlink_to("/dev/zero")
+    elif how == "huge":
+        path.write_text(json.dumps({"schema": 1, "notes": ["x" * 1000] * 70_000}))
+
+
+@pytest.mark.parametrize("how", ["fifo", "dev-zero", "huge"])
+def test_a_result_json_that_is_no_regular_file_or_too_big_is_refused_unread(tmp_path, bench, how):
+    path = _run(tmp_path / "results", "m", 1) / "result.json"
+    _replace(path, how)
+    with deadline(20):
+        line = one_line_error(bench("leaderboard", tmp_path / "results"), 2, str(path))
+    assert "not a regular file" in line or "MiB a result file may have" in line
+
+
+def test_a_frames_table_that_is_a_fifo_is_refused(tmp_path, bench):
+    run = _run(tmp_path / "results", "m", 1)
+    _replace(run / "frames.csv", "fifo")
+    with deadline(20):
+        one_line_error(bench("plot", "trajectory", run, "-o", tmp_path / "t.png"), 2, ("frames.csv", "regular"))
+
+
+def test_a_repeated_key_is_refused_not_resolved_silently(tmp_path, bench):
+    path = _run(tmp_path / "results", "m", 1) / "result.json"
+    path.write_text(path.read_text().replace('"auc":', '"auc": 0.01, "auc":', 1))
+    one_line_error(bench("leaderboard", tmp_path / "results"), 2, ("'auc'", "appears twice"))
+
+
+def test_a_long_name_gives_a_run_directory_that_fits_the_file_system(tmp_path):
+    path = _run(tmp_path / "results", "m" * 300, 1)
+    assert path.is_dir() and len(path.name) < 255

@@ -122,3 +122,32 @@ def test_a_rewrite_after_a_verified_read_in_the_same_process_is_caught(tmp_path)
     path = cache.root / "ff3d" / KEY[:2] / f"{KEY}.npz"
     _tamper(path, KEY, np.zeros((1, 4, 4)), keep_checksum=True)
     assert cache.get_arrays("ff3d", KEY) is None              # its stat signature changed: checked again
+
+
+def test_a_fifo_in_an_entrys_place_does_not_hang_the_run(tmp_path, capsys):
+    import os
+
+    cache = Cache(tmp_path / "cache")
+    cache.put_arrays("descriptors", KEY, {"d": np.zeros(3)})
+    path = cache.root / "descriptors" / KEY[:2] / f"{KEY}.npz"
+    path.unlink()
+    os.mkfifo(path)                      # opening it for reading would block until a writer came
+    cache_mod._REPORTED.clear()
+    got = cache.arrays("descriptors", KEY, lambda: {"d": np.ones(3)})["d"]
+    assert got.tolist() == [1.0, 1.0, 1.0] and path.is_file()
+    assert "not a regular file" in capsys.readouterr().err
+
+
+def test_a_compressed_entry_is_not_inflated(tmp_path, monkeypatch):
+    """The cache writes stored archives; a compressed one that declares 50× its size (a zip bomb: 200 MB of
+    zeros in 200 kB) is dropped before numpy inflates it."""
+    cache = Cache(tmp_path / "cache")
+    path = cache.root / "descriptors" / KEY[:2] / f"{KEY}.npz"
+    path.parent.mkdir(parents=True)
+    np.savez_compressed(path, __key__=np.array(KEY), d=np.zeros(2 * 10**8 // 8))
+    assert path.stat().st_size < 10**6
+    inflated = []
+    real_load = np.load
+    monkeypatch.setattr(np, "load", lambda *a, **k: inflated.append(1) or real_load(*a, **k))
+    assert cache.arrays("descriptors", KEY, lambda: {"d": np.ones(3)})["d"].shape == (3,)
+    assert not inflated

@@ -81,8 +81,15 @@ def cell(text: Any, fmt: str) -> str:
     return visible(text)
 
 
+#: figure text longer than this is cut (with "…"): a figure cannot show more, and drawing 100,000 glyphs takes
+#: a minute
+MAX_FIGURE_TEXT = 200
+
+
 def mathtext(text: Any) -> str:
     """Text for a matplotlib label or title: ``$`` escaped (an odd one crashes mathtext, a pair would typeset
-    math), control characters shown, and a leading ``_`` guarded (matplotlib drops such legend labels)."""
-    out = visible(text).replace("$", r"\$")
+    math), control characters shown, a leading ``_`` guarded (matplotlib drops such legend labels), and cut to
+    :data:`MAX_FIGURE_TEXT` characters."""
+    out = visible(text)
+    out = (out if len(out) <= MAX_FIGURE_TEXT else out[:MAX_FIGURE_TEXT - 1] + "…").replace("$", r"\$")
     return "\u2009" + out if out.startswith("_") else out

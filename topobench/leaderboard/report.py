@@ -118,7 +118,10 @@ def _img(img: Path, page: Path, alt: str) -> str:
     return f'<p><img src="{html.escape(rel)}" alt="{cell(alt, "html")}" loading="lazy"></p>'
 
 
-def _slug(v: object) -> str:
+def _slug(v: object, limit: int = 60) -> str:
+    """A file-name part for ``v``: letters, digits and dots; a longer one is cut and given a hash of the whole
+    (every figure's name stays under the file system's 255 bytes and distinct)."""
     import re
 
-    return re.sub(r"[^A-Za-z0-9.]+", "-", str(v)).strip("-") or "none"
+    slug = re.sub(r"[^A-Za-z0-9.]+", "-", str(v)).strip("-") or "none"
+    return slug if len(slug) <= limit else f"{slug[:limit]}-{hashlib.sha256(str(v).encode()).hexdigest()[:8]}"

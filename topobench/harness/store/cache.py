@@ -16,6 +16,7 @@ import math
 import os
 import re
 import shutil
+import stat
 import struct
 import sys
 import tempfile
@@ -171,6 +172,17 @@ def _read_npz(blob: bytes) -> dict[str, np.ndarray] | None:
     return out if out and blob[pos:pos + 4] == b"PK\x01\x02" else None
 
 
+def _check_inflated_size(blob: bytes) -> None:
+    """``ValueError`` when an archive's members declare more than ``2 × its size + 1 MiB`` uncompressed: the cache
+    writes stored (uncompressed) archives, so that is a foreign entry, and possibly a zip bomb."""
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(blob)) as z:
+        declared = sum(i.file_size for i in z.infolist())
+    if declared > 2 * len(blob) + 2**20:
+        raise ValueError(f"declares {declared} bytes uncompressed in {len(blob)}")
+
+
 class Cache(ArtifactStore):
     """A content-keyed store. ``enabled=False`` (``--no-cache``) computes everything and stores nothing;
     ``overwrite=True`` (``--overwrite``) recomputes and replaces existing entries. As the
@@ -213,15 +225,19 @@ class Cache(ArtifactStore):
         if not self.enabled or self.overwrite:
             return None
         path = self._path_str(kind, key)
-        try:
-            with open(path, "rb", buffering=0) as fh:
-                blob = fh.readall()
-                sig = hashing.stat_signature(os.fstat(fh.fileno()))
+        try:   # non-blocking: a FIFO in an entry's place must not hang the run
+            with open(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb", buffering=0) as fh:
+                st = os.fstat(fh.fileno())
+                blob = fh.readall() if stat.S_ISREG(st.st_mode) else None
         except OSError:
             return None
+        sig = hashing.stat_signature(st)
         try:
+            if blob is None:
+                raise ValueError("not a regular file")
             out = _read_npz(blob)
-            if out is None:    # not the plain layout np.savez writes: numpy's reader
+            if out is None:    # not the plain layout np.savez writes: numpy's reader, sizes checked first
+                _check_inflated_size(blob)
                 with np.load(io.BytesIO(blob), allow_pickle=False) as data:
                     out = {k: data[k] for k in data.files}
             if str(out.get("__key__", "")) != key:

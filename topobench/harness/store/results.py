@@ -7,6 +7,7 @@ import math
 import os
 import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -32,11 +33,16 @@ def _slug(text: Any) -> str:
     return re.sub(r"[^A-Za-z0-9.]+", "-", str(text)).strip("-") or "none"
 
 
+#: The readable part of a run id is cut to this many characters (the hash after it identifies the run), so that
+#: long names still give a directory name that fits every file system (255 bytes)
+MAX_PREFIX = 160
+
+
 def run_id(run: Mapping[str, Any]) -> str:
-    """Readable prefix + content hash of the resolved run configuration."""
+    """Readable prefix (at most :data:`MAX_PREFIX` characters) + content hash of the resolved run configuration."""
     prefix = "_".join(_slug(run.get(k)) for k in ("method", "descriptor", "ff3d", "dataset", "query"))
     seed = run.get("seed")
-    prefix += f"_s{seed}" if seed is not None else "_det"
+    prefix = prefix[:MAX_PREFIX] + (f"_s{seed}" if seed is not None else "_det")
     return f"{prefix}_{run['config_hash']}"
 
 
@@ -163,8 +169,22 @@ def _json_default(obj: Any) -> Any:
 FRAME_COLUMNS = ("index", "x", "y", "yaw", "gt_x", "gt_y", "gt_yaw", "e_p", "e_theta_deg")
 
 
+def _regular(file: Path, limit: int | None = None) -> None:
+    """:class:`UserError` unless ``file`` is a regular file (a FIFO or ``/dev/zero`` would hang the reader) of at
+    most ``limit`` bytes; a missing file passes (its reader names it)."""
+    try:
+        st = os.stat(file)
+    except OSError:
+        return
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"cannot read {file}: not a regular file")
+    if limit is not None and st.st_size > limit:
+        raise UserError(f"cannot read {file}: {st.st_size} bytes, over the {limit >> 20} MiB a result file may have")
+
+
 def read_frames(file: Path) -> pd.DataFrame:
     """Read a run's ``frames.csv``; a binary, truncated or malformed table is one :class:`UserError`."""
+    _regular(file)
     try:
         df = pd.read_csv(file)
     except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
@@ -244,13 +264,32 @@ def _check_types(file: Path, data: dict[str, Any]) -> None:
         raise UserError(f"{file}: malformed result, status must be a string and notes a list")
 
 
+#: A result.json is a few kB (its configuration and provenance); a larger one than this is refused unread
+MAX_RESULT_BYTES = 64 << 20
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are all different (json keeps the last of a repeated key without a word)."""
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
 def read_result(path: Path) -> RunResult:
     """Read and validate ``path/result.json`` (or a ``result.json`` path); errors are :class:`UserError`:
     unreadable, binary, too deeply nested, wrong types, non-finite metrics."""
     path = Path(path)
     file = path if path.name == "result.json" else path / "result.json"
+    _regular(file, MAX_RESULT_BYTES)
     try:
-        data = json.loads(file.read_bytes().decode("utf-8"))
+        data = json.loads(file.read_bytes().decode("utf-8"), object_pairs_hook=_unique_keys)
     except FileNotFoundError:
         raise UserError(f"no result.json in {file.parent}") from None
     except IsADirectoryError:
@@ -259,6 +298,9 @@ def read_result(path: Path) -> RunResult:
         raise UserError(f"cannot read result file {file}: not UTF-8 text (a binary file?)") from None
     except RecursionError:
         raise UserError(f"cannot read result file {file}: nested too deeply to be a result") from None
+    except _DuplicateKey as exc:
+        raise UserError(f"cannot read result file {file}: the key {str(exc)[:40]!r} appears twice in one object "
+                        "(which value is meant?)") from None
     except (OSError, ValueError) as exc:
         raise UserError(f"cannot read result file {file}: {' '.join(str(exc).split())[:160]}") from None
     if not isinstance(data, dict) or data.get("schema") != SCHEMA_VERSION:
