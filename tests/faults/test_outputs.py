@@ -9,6 +9,7 @@ import csv
 import io
 import json
 import re
+import time
 import warnings
 from html.parser import HTMLParser
 
@@ -29,8 +30,8 @@ QUERY = "q$y^$`c`*em*[l](javascript:alert(1))\r\n<b onclick=alert(1)>x</b>"
 NAMES = [METHOD, DESCRIPTOR, FF3D, *DATASETS, QUERY]
 
 
-def _write(out, method, dataset, seed):
-    r, d = DATASETS[dataset]
+def _write(out, method, dataset, seed, query=QUERY, tolerances=None):
+    r, d = tolerances or DATASETS[dataset]
     rng = np.random.default_rng(seed)
     n = 21
     e_p, e_th = rng.exponential(0.3 * r, n), rng.exponential(0.3 * d, n)
@@ -41,7 +42,7 @@ def _write(out, method, dataset, seed):
                            "e_p": e_p, "e_theta_deg": e_th, "evaluated": [False] + [True] * (n - 1)})
     metrics = summarize(e_p[1:], e_th[1:], r, d) | {"map_size_mib": 1.0 + seed, "tolerance_r": r,
                                                      "tolerance_delta": d}
-    run = make_run(method, DESCRIPTOR, FF3D, dataset, QUERY, seed, {})
+    run = make_run(method, DESCRIPTOR, FF3D, dataset, query, seed, {})
     timing = {"descriptor_s": 0.1, "filter_s": 0.1, "total_s": 1.0, "n_query_frames": n}
     write_result(out, RunResult(run, metrics, timing, {}), frames)
 
@@ -191,3 +192,52 @@ def test_a_dollar_in_a_name_does_not_break_a_figure(hostile, bench, tmp_path, ki
     assert (tmp_path / f"{kind}.svg").stat().st_size > 1000
     glyphs = [str(w.message) for w in caught if "missing from font" in str(w.message)]
     assert not glyphs, glyphs            # control characters are shown as escapes, not as missing glyphs
+
+
+# ------------------------------------------------------------------------------------------ own campaign
+def _one(out, method, query="q", seed=0):
+    _write(out, method, "synthetic-indoor", seed, query=query, tolerances=(0.5, 5.0))
+
+
+@pytest.mark.parametrize("name, shown", [("ours\u200b", "ours\\u200b"), ("abc\u202etxt.exe", "abc\\u202etxt.exe"),
+                                         ("\x1b[2J\x1b[31mpwn", "\\x1b[2J\\x1b[31mpwn"), ("a\x00b", "a\\x00b")])
+@pytest.mark.parametrize("fmt", ["plain", "markdown", "html"])
+def test_invisible_and_terminal_characters_are_shown_as_escapes(tmp_path, bench, name, shown, fmt):
+    """A zero-width space makes a name look like the built-in ``ours``, a bidirectional override reorders it,
+    an ANSI sequence clears the reader's terminal, a NUL ends a C string: each is shown as its escape."""
+    _one(tmp_path / "r", name)
+    _one(tmp_path / "r", "ours", seed=1)
+    out = _bench_out(bench, "leaderboard", tmp_path / "r", "--format", fmt)
+    assert not any(c in out for c in "\u200b\u202e\x1b\x00"), repr(out)
+    assert (shown if fmt != "markdown" else shown.replace("\\", "\\\\").replace("[", "\\[")) in out, (shown, out)
+
+
+def test_a_name_starting_with_an_underscore_stays_in_the_legend(tmp_path, bench):
+    from topobench.leaderboard.escape import mathtext
+
+    assert not mathtext("_hidden").startswith("_")          # matplotlib leaves "_…" labels out of legends
+    _one(tmp_path / "r", "_hidden")
+    _one(tmp_path / "r", "plain", seed=1)
+    import matplotlib.axes
+
+    from topobench.harness.store.results import iter_results
+    from topobench.leaderboard.plots import plot_recall
+
+    shown = []
+    real = matplotlib.axes.Axes.legend
+    matplotlib.axes.Axes.legend = lambda ax, *a, **k: shown.extend(ax.get_legend_handles_labels()[1]) or real(
+        ax, *a, **k)
+    try:
+        plot_recall(list(iter_results(tmp_path / "r")), tmp_path / "r.png")
+    finally:
+        matplotlib.axes.Axes.legend = real
+    assert any("_hidden" in s for s in shown) and len(shown) == 2, shown
+
+
+def test_a_huge_name_is_cut_in_figures_and_file_names(tmp_path, bench):
+    _one(tmp_path / "r", "m", query="q" * 20_000)
+    t0 = time.perf_counter()
+    _bench_out(bench, "report", tmp_path / "r", "-o", tmp_path / "site" / "r.html")
+    assert time.perf_counter() - t0 < 60               # drawing 20,000 glyphs per title took ~15 s per figure
+    names = [p.name for p in (tmp_path / "site" / "r_files").iterdir()]
+    assert names and all(len(n) < 120 for n in names), names
