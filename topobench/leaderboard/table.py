@@ -101,8 +101,9 @@ def tolerance_note(df: pd.DataFrame, fmt: str = "plain") -> str | None:
     if len({tuple(v) for v in tol.to_numpy()}) < 2:
         return None
     shown = "; ".join(f"{d}: ({r:g} m, {t:g}°)" for d, (r, t) in tol.iterrows())
-    return esc.cell(f"note: datasets use different tolerances ({shown}); each AUC uses its dataset's own, AUC_avg "
-            "averages those AUCs, and errors in metres are never averaged across datasets", fmt)
+    note = (f"note: datasets use different tolerances ({shown}); each AUC uses its dataset's own, AUC_avg "
+            "averages those AUCs, and errors in metres are never averaged across datasets")
+    return esc.cell(note, fmt)
 
 
 def _filter(df: pd.DataFrame, where: dict[str, str] | None) -> pd.DataFrame:
@@ -178,6 +179,8 @@ def _fmt(col: str, v: float) -> str:
 
 _BOLD = {"markdown": "**{}**", "latex": "\\textbf{{{}}}", "html": "<b>{}</b>"}
 _UNDER = {"markdown": "<u>{}</u>", "latex": "\\underline{{{}}}", "html": "<u>{}</u>"}
+#: the "raw"/"unsafe" formats keep the bold and underline markup of the numbers; every name in a cell or header
+#: has been escaped for its format before (:mod:`topobench.leaderboard.escape`)
 _TABLEFMT = {"markdown": "github", "latex": "latex_raw", "html": "unsafehtml", "plain": "simple"}
 
 
@@ -215,9 +218,7 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
                 if f"{col}_lo" in table:
                     txt += f" [{_fmt(col, table.loc[i, f'{col}_lo'])}, {_fmt(col, table.loc[i, f'{col}_hi'])}]"
                 shown.loc[i, col] = txt
-    # the field names are data too; the metric headers are ours (in LaTeX their "_" and "%" are escaped)
-    shown = shown.rename(columns={c: esc.cell(c, fmt) if c not in columns else esc.cell(columns[c], fmt)
-                                  if fmt == "latex" else columns[c] for c in shown.columns})
+    shown = shown.rename(columns={c: _header(c, columns, fmt) for c in shown.columns})
     from tabulate import tabulate
 
     hidden = [esc.cell(c, fmt) for c in table.columns if c in ("incomplete", "keeps_images", "ff3d_cached")
@@ -236,6 +237,14 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
         sep = "<br>\n" if fmt == "html" else "\n"
         text += "\n\n" + sep.join(notes)
     return text
+
+
+def _header(col: str, columns: dict[str, str], fmt: str) -> str:
+    """A column's header: a field name is data (escaped for ``fmt``); a metric's header is ours, escaped only in
+    LaTeX (its ``_`` and ``%``)."""
+    if col not in columns:
+        return esc.cell(col, fmt)
+    return esc.cell(columns[col], fmt) if fmt == "latex" else columns[col]
 
 
 def _csv(table: pd.DataFrame) -> str:
