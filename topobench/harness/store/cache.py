@@ -1,9 +1,12 @@
 """Content-keyed artifact caches (DESIGN §7).
 
 An entry lives at ``<root>/<kind>/<key[:2]>/<key>.npz`` (arrays) or ``.../<key>/`` (directories). The key is
-stored inside each entry and verified on read; a corrupt or mismatching entry is dropped and recomputed.
-Writes go to a unique temporary name and are published with an atomic rename, so concurrent writers of
-the same key (several processes) never corrupt each other: the last rename wins with identical content.
+stored inside each entry and verified on read, with a content checksum (arrays: ``__sha256__`` over their names,
+dtypes, shapes and bytes, checked once per process per entry; directories: each file's size and sha256); a
+corrupt or mismatching entry is dropped and recomputed. The root is marked when first written
+(:mod:`~topobench.harness.store.ownership`: ``clear`` deletes only what the cache wrote). Writes go to a unique
+temporary name and are published with an atomic rename, so concurrent writers of the same key (several
+processes) never corrupt each other: the last rename wins with identical content.
 """
 
 from __future__ import annotations
