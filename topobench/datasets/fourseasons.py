@@ -53,7 +53,7 @@ from topobench.harness.errors import UserError
 from topobench.harness.specs import Frame
 
 __all__ = ["FourSeasonsDataset", "RECORDINGS", "read_transformations", "read_gnss_poses", "read_times",
-           "read_vio", "read_calibration", "planar_from_camera", "planar_step"]
+           "read_times_lines", "read_vio", "read_calibration", "planar_from_camera", "planar_step"]
 
 RECORDINGS = ["2020-03-26_13-32-55", "2020-10-07_14-47-51", "2020-10-07_14-53-52", "2020-12-22_11-54-24",
               "2021-02-25_13-25-15", "2021-05-10_18-02-12", "2021-05-10_18-32-32"]
@@ -137,6 +137,11 @@ def read_gnss_poses(path: Path) -> dict[int, tuple[np.ndarray, float]]:
 
 def read_times(path: Path) -> list[tuple[int, float]]:
     """``times.txt`` → [(ns frame id, seconds)], whitespace separated, no header."""
+    return [(fid, t) for fid, t, _ in read_times_lines(path)]
+
+
+def read_times_lines(path: Path) -> list[tuple[int, float, int]]:
+    """``times.txt`` → [(ns frame id, seconds, line number)] (the line numbers name a problem's row)."""
     out = []
     for n, line in enumerate(read_text(path).splitlines(), 1):
         parts = line.split()
@@ -145,7 +150,7 @@ def read_times(path: Path) -> list[tuple[int, float]]:
         if len(parts) < 2:
             raise DatasetFormatError(f"{path}:{n}: expected 'frame_id timestamp exposure', got {line.strip()!r}")
         try:
-            out.append((int(parts[0]), float(parts[1])))
+            out.append((int(parts[0]), float(parts[1]), n))
         except ValueError:
             raise DatasetFormatError(f"{path}:{n}: malformed line {line.strip()[:80]!r}") from None
     return out
@@ -257,7 +262,7 @@ class FourSeasonsDataset(NamedSplitDataset):
         K, _ = read_calibration(self._calibration(rec))
         tr = read_transformations(files["Transformations.txt"])
         gnss = read_gnss_poses(files["GNSSPoses.txt"])
-        times = dict(read_times(files["times.txt"]))
+        times = self._times(files["times.txt"], probs)
         vio_t, vio_T = read_vio(files["result.txt"])
         to_S = self._T_ref_e @ tr["transform_e_gpsw"] @ np.linalg.inv(tr["transform_w_gpsw"])
         T_S_AS = tr["transform_S_AS"]
@@ -290,11 +295,15 @@ class FourSeasonsDataset(NamedSplitDataset):
             if not np.all(np.isfinite(pose)):
                 probs.add("keyframes with NaN poses", str(fid))
                 continue
-            j = int(np.argmin(np.abs(vio_t - times[fid]))) if len(vio_t) else -1
-            if j < 0 or abs(vio_t[j] - times[fid]) > self.vio_tol:
+            j = int(np.argmin(np.abs(vio_t - times[fid][0]))) if len(vio_t) else -1
+            if j < 0 or abs(vio_t[j] - times[fid][0]) > self.vio_tol:
                 probs.add(f"keyframes without a VIO pose within {self.vio_tol * 1e3:g} ms", str(fid))
                 continue
-            rows.append((fid, times[fid], img, pose, vio_T[j], s))
+            if rows and times[fid][0] <= rows[-1][1]:
+                probs.add("keyframes with a duplicated or non-monotonic timestamp (skipped)",
+                          f"times.txt:{times[fid][1]}")
+                continue
+            rows.append((fid, times[fid][0], img, pose, vio_T[j], s))
         if not rows:
             raise UserError(f"4seasons: recording_{date}: no usable keyframe (GNSSPoses row + image + VIO pose)")
         frames = []
@@ -302,6 +311,18 @@ class FourSeasonsDataset(NamedSplitDataset):
             odo = np.zeros(3) if k == 0 else planar_step(rows[k - 1][4], Tv, rows[k - 1][5])
             frames.append(Frame(k, t, img, pose, odo))
         return Traversal(frames, K, condition=date, extras={"frame_ids": [r[0] for r in rows]})  # 19-digit ns ints
+
+    @staticmethod
+    def _times(path: Path, probs: Problems) -> dict[int, tuple[float, int]]:
+        """``times.txt`` by frame id: (seconds, line); a frame id listed again is a counted problem (its first
+        row is kept), so that no duplicate is collapsed silently."""
+        out: dict[int, tuple[float, int]] = {}
+        for fid, t, n in read_times_lines(path):
+            if fid in out:
+                probs.add("times.txt rows with a frame id listed twice (the first is kept)", f"times.txt:{n}")
+                continue
+            out[fid] = (t, n)
+        return out
 
     def _accurate_keyframes(self, rec: Path) -> set[int]:
         """Frame ids whose ``keyframe_accuracy.txt`` horizontal deviation is ≤ ``gnss_accuracy_max``."""

@@ -66,8 +66,28 @@ def check_dataset(name: str, sets: Sequence[str] = (), data_root: str | None = N
             length = float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
             span = s.frames[-1].timestamp - s.frames[0].timestamp if s.frames else 0.0
             out.rows.append((s.name, role, len(s), f"{span:.2f}", f"{length:.2f}"))
-    out.problems = [line for p in getattr(ds, "problems", {}).values() for line in p.lines()] + image_problems
+    out.problems = ([line for p in getattr(ds, "problems", {}).values() for line in p.lines()] + image_problems
+                    + sequence_problems(roles))
     return out
+
+
+def sequence_problems(roles) -> list[str]:
+    """What no run can use, whatever the adapter: frames whose timestamp does not increase (duplicated or
+    going back), and a query of fewer than 2 frames (its first frame initialises and is not evaluated)."""
+    from topobench.harness.running.api import QUERY_TOO_SHORT
+
+    out: list[str] = []
+    for role, seqs in roles:
+        for s in seqs:
+            t = [f.timestamp for f in s.frames]
+            bad = [k for k in range(1, len(t)) if not t[k] > t[k - 1]]
+            if bad:
+                out.append(f"{s.name}: {len(bad)} frame(s) with a duplicated or non-monotonic timestamp (e.g. frame "
+                           f"{bad[0]}: {t[bad[0]]!r} after {t[bad[0] - 1]!r})")
+            if role == "query" and len(s) < 2:
+                out.append(f"{s.name}: {QUERY_TOO_SHORT.format(n=len(s))}")
+    return out
+
 
 
 def _check_images(ds, roles) -> list[str]:

@@ -38,6 +38,8 @@ DEFAULT_METHODS = "ours,ours-headings,allom,vpr-ff3d"
 DEFAULT_DESCRIPTOR = "effnet-gem"
 DEFAULT_FF3D = "opencv-sfm"
 DEFAULT_DATASET = "synthetic-indoor"
+#: the one wording of a query too short to evaluate (``datasets check`` names it, ``bench run`` refuses it)
+QUERY_TOO_SHORT = "query with {n} frame(s); at least 2 are needed (the first initialises and is not evaluated)"
 
 
 @dataclass(frozen=True)
@@ -261,6 +263,10 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
             if key not in seen:
                 seen.add(key)
                 specs.append(spec)
+    for spec in specs:   # a query no run can evaluate: refused before any run, as bad input
+        if len(datasets_cache[spec.dataset].query(spec.query)) < 2:
+            n = len(datasets_cache[spec.dataset].query(spec.query))
+            raise UserError(f"--dataset {spec.dataset}: {spec.query}: {QUERY_TOO_SHORT.format(n=n)}")
     out = Path(opts.out)
     workers = len(gpus) if gpus else parse_workers(opts.workers)
     progress.line(f"bench run: {len(specs)} run(s) → {out}/  (cache: {cache.root}; "
