@@ -1,5 +1,5 @@
-"""``bench datasets check``: a dataset's layout, per-sequence counts and problems
-(:func:`topobench.harness.commands.dataset_tools.check_dataset`)."""
+"""``bench datasets check|init|export``: a dataset's layout, per-sequence counts and problems; a template of the
+``folder`` layout; a supported dataset written in it (:mod:`topobench.harness.commands.dataset_tools`)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,16 @@ def add_parser(sub: Subparsers) -> None:
     dc.add_argument("--data-root", help="where the dataset lies (else $TOPOBENCH_DATA_<NAME>)")
     dc.add_argument("--set", action="append", metavar="KEY=VALUE", help="dataset.* overrides (e.g. split)")
     dc.set_defaults(func=cmd_datasets_check)
+    di = dsub.add_parser("init", help="write a commented dataset.toml template of the 'folder' layout in DIR")
+    di.add_argument("directory", metavar="DIR")
+    di.set_defaults(func=cmd_datasets_init)
+    de = dsub.add_parser("export", help="write a dataset, as a run reads it, in the 'folder' layout")
+    de.add_argument("--dataset", required=True, help="e.g. cold, 4seasons, robotcar, synthetic-indoor")
+    de.add_argument("--to", default="folder", choices=["folder"], help="the layout to write (default folder)")
+    de.add_argument("directory", metavar="DIR", help="where to write it (new or empty)")
+    de.add_argument("--data-root", help="where the dataset lies (else $TOPOBENCH_DATA_<NAME>)")
+    de.add_argument("--set", action="append", metavar="KEY=VALUE", help="dataset.* overrides (e.g. route_fraction)")
+    de.set_defaults(func=cmd_datasets_export)
 
 
 def cmd_datasets_check(args: argparse.Namespace) -> int:
@@ -33,4 +43,23 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     print("problems: " + ("none" if not check.problems else f"{len(check.problems)}"))
     for line in check.problems:
         print(f"  {line}")
+    return 0
+
+
+def cmd_datasets_init(args: argparse.Namespace) -> int:
+    """Write the folder layout's commented dataset.toml template."""
+    from topobench.harness.commands.dataset_tools import init_folder
+
+    path = init_folder(args.directory)
+    print(f"wrote {path}: name your map and query sequence folders in it, then run "
+          f"'bench datasets check --dataset folder --data-root {args.directory}'")
+    return 0
+
+
+def cmd_datasets_export(args: argparse.Namespace) -> int:
+    """Write a supported dataset in the folder layout."""
+    from topobench.harness.commands.dataset_tools import export_dataset
+
+    out = export_dataset(args.dataset, args.directory, args.to, args.set or [], args.data_root)
+    print(f"wrote {args.dataset} to {out} (read it with --dataset folder --data-root {out})")
     return 0

@@ -102,6 +102,9 @@ def _real_datasets(registry: PluginRegistry) -> None:
     registry.add_dataset("robotcar", "topobench.datasets.robotcar:RobotCarDataset", status=data_status("robotcar"),
                          description="Oxford RobotCar + RTK (native layout; TOPOBENCH_DATA_ROBOTCAR): 2 map, 3 query "
                          "traversals, common route, every 10th query frame")
+    registry.add_dataset("folder", "topobench.datasets.folder:FolderDataset", status=data_status("folder"),
+                         description="your own data in the documented folder layout (bench datasets init DIR; "
+                         "--data-root or TOPOBENCH_DATA_FOLDER)")
 
 
 _REGISTRARS = [_descriptors, _official_descriptors, _ff3d, _methods, _datasets, _real_datasets]

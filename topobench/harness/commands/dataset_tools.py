@@ -11,7 +11,10 @@ from typing import Any
 
 from topobench.harness.errors import UserError
 
-__all__ = ["DatasetCheck", "check_dataset", "preview_world"]
+__all__ = ["DatasetCheck", "check_dataset", "preview_world", "init_folder", "export_dataset", "EXPORT_FORMATS"]
+
+#: what ``bench datasets export --to`` writes
+EXPORT_FORMATS = ("folder",)
 
 
 @dataclass
@@ -137,3 +140,41 @@ def preview_world(dataset: str, output: str | os.PathLike[str], sets: Sequence[s
     if not callable(getattr(ds, "preview", None)):
         raise UserError(f"dataset {dataset!r} is not a synthetic world")
     return ds.preview(out)
+
+
+def init_folder(directory: str | os.PathLike[str]) -> Path:
+    """``bench datasets init DIR``: a commented ``dataset.toml`` template of the folder layout in ``DIR`` (new
+    or empty: an existing dataset.toml is never replaced). Returns the file."""
+    from topobench.harness.host.registry import get_registry
+
+    template = get_registry().get("dataset", "folder").load().template
+    d = Path(directory)
+    path = d / "dataset.toml"
+    if path.exists():
+        raise UserError(f"datasets init: {path} exists; not replaced")
+    if d.exists() and not d.is_dir():
+        raise UserError(f"datasets init: {d} is not a directory")
+    d.mkdir(parents=True, exist_ok=True)
+    path.write_text(template.replace("THIS_DIRECTORY", str(d)))
+    return path
+
+
+def export_dataset(name: str, directory: str | os.PathLike[str], to: str = "folder", sets: Sequence[str] = (),
+                   data_root: str | None = None, line=None) -> Path:
+    """``bench datasets export``: dataset ``name`` (with its ``dataset.*`` overrides) as it is read for a run,
+    written in the ``folder`` layout at ``directory`` (:func:`topobench.datasets.folder.write_folder`)."""
+    import sys
+
+    from topobench.harness.host.registry import get_registry
+    from topobench.harness.running.runner import bound_dataset
+
+    if to not in EXPORT_FORMATS:
+        raise UserError(f"datasets export --to {to!r}: expected one of {', '.join(EXPORT_FORMATS)}")
+    write = get_registry().get("dataset", to).load().export
+    entry, conf = _create(name, sets, data_root)
+    try:
+        ds = bound_dataset(entry, conf)
+        source = {"dataset": entry.name, **{f"dataset.{k}": v for k, v in conf.items() if v not in (None, "")}}
+        return write(ds, directory, source=source, line=line or (lambda text: print(text, file=sys.stderr)))
+    except (ValueError, OSError) as exc:
+        raise UserError(f"datasets export --dataset {name}: {type(exc).__name__}: {exc}") from None
