@@ -1,16 +1,16 @@
 """Reusable conformance checks for plugin authors (``from topobench.testing import check_descriptor``).
 
 Each check raises ``AssertionError`` with a message saying what is wrong. They run on any registered
-descriptor or FF3D model, third-party ones included; the test suite applies them to every built-in.
+descriptor, FF3D model or dataset, third-party ones included; the test suite applies them to the built-ins.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from topobench.harness.specs import Descriptor, FF3DFailure, FF3DModel, FF3DOutput
+from topobench.harness.specs import Dataset, Descriptor, FF3DFailure, FF3DModel, FF3DOutput, Frame, Sequence
 
-__all__ = ["check_descriptor", "check_ff3d", "rendered_view_set"]
+__all__ = ["check_descriptor", "check_ff3d", "check_dataset", "rendered_view_set"]
 
 
 def check_descriptor(desc: Descriptor, images: list[np.ndarray], *, batch_invariant: bool = True,
@@ -77,3 +77,64 @@ def check_ff3d(model: FF3DModel, images: list[np.ndarray], poses: np.ndarray, in
     assert e_p <= max_position_error, f"{model.name}: aligned query position error {e_p:.3f} m"
     assert e_th <= max_yaw_error_deg, f"{model.name}: aligned query yaw error {e_th:.2f}°"
     return T
+
+
+def check_dataset(ds: Dataset, *, images: str = "ends") -> None:
+    """The dataset contract a run relies on: settings in range (tolerances > 0, motion noise ≥ 0, query stride ≥
+    1, a JSON fingerprint); at least one map frame; per sequence frames indexed 0…n−1 with strictly increasing
+    finite timestamps, finite planar poses with wrapped yaw, finite odometry increments starting at the identity,
+    3×3 intrinsics with last row (0, 0, 1) when given; queries of at least 2 frames, found by :meth:`Dataset.query`;
+    a second read gives the same frames; images decode to H×W×3 uint8 of one size (``images``: ``"ends"`` the
+    first and last of each sequence, ``"all"`` every one, ``"none"``)."""
+    import json
+
+    name = getattr(ds, "name", type(ds).__name__)
+    r, d = ds.tolerances
+    assert r > 0 and d > 0, f"{name}: tolerances {ds.tolerances} must be positive (metres, degrees)"
+    assert len(ds.motion_noise) == 3 and min(ds.motion_noise) >= 0, f"{name}: motion_noise must be 3 values ≥ 0"
+    assert isinstance(ds.query_stride, int) and ds.query_stride >= 1, f"{name}: query_stride must be an int ≥ 1"
+    fp = ds.fingerprint
+    assert isinstance(fp, dict) and fp, f"{name}: fingerprint must be a non-empty dict"
+    json.dumps(fp)
+    maps, queries = ds.map_sequences(), ds.query_sequences()
+    assert maps and sum(len(s) for s in maps) > 0, f"{name}: no map frames"
+    sizes: set[tuple[int, ...]] = set()
+    for role, seqs in (("map", maps), ("query", queries)):
+        for seq in seqs:
+            _check_sequence(name, role, seq, images, sizes)
+    for q in queries:
+        assert len(q) >= 2, f"{name}: query {q.name!r} has {len(q)} frame(s); a run needs at least 2"
+        assert ds.query(q.name) is q or ds.query(q.name).name == q.name, f"{name}: query({q.name!r}) not found"
+    assert len(sizes) <= 1, f"{name}: images of several sizes: {sorted(sizes)}"
+    again = [(f.timestamp, tuple(f.pose)) for s in ds.map_sequences() for f in s.frames]
+    assert again == [(f.timestamp, tuple(f.pose)) for s in maps for f in s.frames], f"{name}: a second read differs"
+
+
+def _check_sequence(name: str, role: str, seq: Sequence, images: str, sizes: set) -> None:
+    where = f"{name}: {role} sequence {seq.name!r}"
+    assert isinstance(seq, Sequence) and seq.name, f"{where}: not a named Sequence"
+    if seq.intrinsics is not None:
+        K = np.asarray(seq.intrinsics)
+        assert K.shape == (3, 3) and np.all(np.isfinite(K)), f"{where}: intrinsics must be a finite 3×3 matrix"
+        np.testing.assert_array_equal(K[2], [0, 0, 1], err_msg=f"{where}: intrinsics' last row is not (0, 0, 1)")
+        assert K[0, 0] > 0 and K[1, 1] > 0, f"{where}: focal lengths must be positive"
+    t_prev = -np.inf
+    for k, f in enumerate(seq.frames):
+        at = f"{where}, frame {k}"
+        assert isinstance(f, Frame), f"{at}: not a Frame"
+        assert f.index == k, f"{at}: index {f.index} (frames are indexed 0…n−1 in order)"
+        assert np.isfinite(f.timestamp) and f.timestamp > t_prev, \
+            f"{at}: timestamp {f.timestamp!r} does not increase (previous {t_prev!r})"
+        t_prev = f.timestamp
+        pose, odo = np.asarray(f.pose), np.asarray(f.odometry)
+        assert pose.shape == (3,) and np.all(np.isfinite(pose)), f"{at}: pose {pose} is not a finite (x, y, yaw)"
+        assert -np.pi - 1e-9 <= pose[2] <= np.pi + 1e-9, f"{at}: yaw {pose[2]} not wrapped to [-π, π]"
+        assert odo.shape == (3,) and np.all(np.isfinite(odo)), f"{at}: odometry {odo} is not a finite (dx, dy, dθ)"
+        if k == 0:
+            np.testing.assert_array_equal(odo, 0, err_msg=f"{at}: the first frame's odometry must be the identity")
+    picks = {"ends": sorted({0, len(seq) - 1}) if len(seq) else [], "all": range(len(seq)), "none": []}[images]
+    for k in picks:
+        img = seq.frames[k].load_image()
+        assert isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3, \
+            f"{where}, frame {k}: image must decode to H×W×3 uint8, got {getattr(img, 'shape', type(img))}"
+        sizes.add(img.shape[:2])

@@ -232,3 +232,50 @@ def test_export_refuses_a_non_empty_directory(tmp_path):
     (tmp_path / "x" / "keep.txt").write_text("mine")
     with pytest.raises(UserError, match="not empty"):
         write_folder(None, tmp_path / "x")  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------------------------- conformance check
+def test_folder_passes_check_dataset(synthetic_export, tmp_path):
+    from topobench.testing import check_dataset
+
+    check_dataset(FolderDataset(str(synthetic_export)), images="all")
+    root = tmp_path / "cold"
+    write_cold(root)
+    check_dataset(FolderDataset(str(_export(tmp_path, "--dataset", "cold-aliasing", "--data-root", root))))
+
+
+def test_check_dataset_says_what_is_wrong(tmp_path):
+    from topobench.harness.specs import Dataset, Frame, Sequence
+    from topobench.testing import check_dataset
+
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), np.zeros((8, 8, 3), np.uint8))
+
+    class Tiny(Dataset):
+        name = "tiny"
+
+        def __init__(self, yaws, times, n_query=2):
+            z = np.zeros(3)
+            self.m = Sequence("m", [Frame(k, t, img, np.array([k, 0.0, y]), z) for k, (t, y) in
+                                    enumerate(zip(times, yaws, strict=True))])
+            self.q = Sequence("q", self.m.frames[:n_query])
+
+        def map_sequences(self):
+            return [self.m]
+
+        def query_sequences(self):
+            return [self.q]
+
+    check_dataset(Tiny([0.0, 1.0, 3.0], [0.0, 1.0, 2.0]), images="all")
+    with pytest.raises(AssertionError, match=r"map sequence 'm', frame 2: yaw 4.0 not wrapped"):
+        check_dataset(Tiny([0.0, 1.0, 4.0], [0.0, 1.0, 2.0]))
+    with pytest.raises(AssertionError, match=r"frame 1: timestamp 0.0 does not increase"):
+        check_dataset(Tiny([0.0, 1.0, 3.0], [0.0, 0.0, 2.0]))
+    with pytest.raises(AssertionError, match=r"query 'q' has 1 frame\(s\)"):
+        check_dataset(Tiny([0.0, 1.0, 3.0], [0.0, 1.0, 2.0], n_query=1))
+
+
+def test_folder_wraps_a_yaw_given_outside_pi(tmp_path):
+    _seq(tmp_path, "m", ["0.png,0.0,0,0,0", f"1.png,1.0,1,0,{repr(1.5 * np.pi)}"])
+    (tmp_path / "dataset.toml").write_text('map = ["m"]\n')
+    assert FolderDataset(str(tmp_path)).map_sequences()[0].frames[1].pose[2] == pytest.approx(-0.5 * np.pi)

@@ -375,6 +375,8 @@ class FolderDataset(NamedSplitDataset):
         poses = v if planar else planar_from_se3(v[:, :4], v[:, 4:], self.spec.pose_frame)
         if planar:
             poses = poses.copy()
+            out = np.abs(poses[:, 2]) > np.pi   # only those: se2.wrap of a wrapped yaw may move its last bit
+            poses[out, 2] = se2.wrap(poses[out, 2])
         return np.array(t_out), poses, files, lines
 
     def _read_odometry(self, path: Path, t: np.ndarray, lines: list[int], probs: Problems):
