@@ -65,8 +65,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     install()
     try:
+        from topobench.cli.experiment import parse_args
+
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = parse_args(parser, argv)   # with --config FILE: the file's values are the defaults, flags win
         if not getattr(args, "func", None):
             parser.print_help()
             return 0 if not argv else 2

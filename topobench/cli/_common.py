@@ -33,6 +33,8 @@ def add_grid_flags(parser: argparse.ArgumentParser, out_help: str, *, quiet: boo
         parser.add_argument("--quiet", action="store_true")
     for flag in ("--data-root", "--cache-dir", "--gpus", "--ray-address"):
         parser.add_argument(flag)
+    parser.add_argument("--config", metavar="FILE", help="an experiment file (TOML) holding these flags and the "
+                        "--set overrides ([set.SECTION] tables); flags given here override it")
 
 
 def to_stderr(text: str) -> None:

@@ -40,6 +40,11 @@ def cmd_ablation(args: argparse.Namespace) -> int:
                         line=to_stderr)
     if not result.results:
         return result.exit_code
+    if getattr(args, "experiment", None):   # the resolved experiment beside the sweep: --config reruns it
+        from topobench.cli.experiment import write_resolved
+
+        write_resolved(args.experiment, [result.table_path.parent if result.table_path else None,
+                                         *(r.path for r in result.results)])
     print(result.text)
     print(f"\nwrote {result.table_path}" + "".join(f", {f}" for f in result.figures))
     return result.exit_code

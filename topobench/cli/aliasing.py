@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from topobench.cli import _common as C
+from topobench.harness.errors import UserError
 
 
 def add_parser(sub: C.Subparsers) -> None:
@@ -15,7 +16,7 @@ def add_parser(sub: C.Subparsers) -> None:
                         "episode window (paper sec:experiments:pa). On COLD use --dataset cold-aliasing "
                         "--query seq2_cloudy1 (map Seq2 cloudy2).")
     al.add_argument("--dataset", default=C.DEFAULT_DATASET)
-    al.add_argument("--query", required=True, help="the query sequence to analyse")
+    al.add_argument("--query", help="the query sequence to analyse (required, here or in --config's file)")
     al.add_argument("--descriptor", default=C.DEFAULT_DESCRIPTOR)
     al.add_argument("--ff3d", default=C.DEFAULT_FF3D)
     al.add_argument("--seeds", default="0,1,2", help="seeds of ours (default 0,1,2)")
@@ -36,10 +37,17 @@ def cmd_aliasing(args: argparse.Namespace) -> int:
     from topobench.harness.running.api import GridOptions
     from topobench.harness.studies.aliasing import study
 
+    if not args.query:
+        raise UserError("bench aliasing: --query is required (the query sequence to analyse), on the command line "
+                        "or as query = \"NAME\" in the --config file")
     grid = GridOptions.of(args, dataset=args.dataset, query=args.query, out="results")
     res = study(args.dataset, args.query, k=args.k, min_length=args.min_length, max_gap=args.max_gap,
                 context=args.context, min_distance=args.min_distance, episode=args.episode, out=args.out,
                 options=grid, line=C.to_stderr)
+    if getattr(args, "experiment", None):   # the resolved experiment beside the study: --config reruns it
+        from topobench.cli.experiment import write_resolved
+
+        write_resolved(args.experiment, [res.path.parent, *(r.path for r in res.results)])
     print(res.text)
     if not res.episodes:
         print(f"no aliasing episode on this query: nothing to compare (wrote {res.path})")

@@ -38,8 +38,12 @@ def add_parser(sub: Subparsers) -> None:
                    "auto); implies --executor ray")
     r.add_argument("--retries", type=int, default=1, help="retries of a run whose process crashed (default 1)")
     r.add_argument("--show-config", action="store_true", help="print the resolved configuration and exit")
+    r.add_argument("--format", choices=["text", "toml"], default="text", help="--show-config's format: text "
+                   "(default) or toml, a complete experiment file for --config with every default and its comment")
+    r.add_argument("--config", metavar="FILE", help="an experiment file (TOML) holding these flags and the --set "
+                   "overrides ([set.SECTION] tables); flags given here override it")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.set_defaults(func=cmd_run)
+    r.set_defaults(func=cmd_run, command_parser=r)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -47,8 +51,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     report = run_grid(GridOptions.of(args))
     if report.config is not None:
-        print(report.config)
+        from topobench.cli.experiment import show_config_toml
+
+        print(show_config_toml(args, args.command_parser) if args.format == "toml" else report.config, end=
+              "" if args.format == "toml" else "\n")
         return 0
+    if getattr(args, "experiment", None):   # the resolved experiment beside the results: --config reruns it
+        from topobench.cli.experiment import write_resolved
+
+        write_resolved(args.experiment, [args.out, *(r.path for r in report.results)])
     if report.table:
         print(report.table)
     for label, msg in report.failed:
