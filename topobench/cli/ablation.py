@@ -22,7 +22,8 @@ def add_parser(sub: Subparsers) -> None:
                         "d_min, not in the paper) + figure",
                         description="Run one of the paper's sweeps through the scheduler and caches, write its table "
                         "and figure under --out, and say what was skipped or reduced.")
-    ab.add_argument("sweep", choices=names())
+    ab.add_argument("sweep", nargs="?", choices=names(), help="the sweep (required, here or as sweep = \"NAME\" in "
+                    "the --config file)")
     ab.add_argument("--values", help="comma list replacing the sweep's values / plugins (labelled reduced)")
     for flag, default in (("--method", "ours"), ("--descriptor", DEFAULT_DESCRIPTOR), ("--ff3d", DEFAULT_FF3D),
                           ("--dataset", DEFAULT_DATASET), ("--query", ""), ("--seeds", "0,1,2")):
@@ -33,9 +34,13 @@ def add_parser(sub: Subparsers) -> None:
 
 def cmd_ablation(args: argparse.Namespace) -> int:
     """A paper sweep through the scheduler and caches: its table (markdown) and figure (PNG and SVG)."""
+    from topobench.harness.errors import UserError
     from topobench.harness.running.api import GridOptions
     from topobench.harness.studies import sweeps
 
+    if not args.sweep:
+        raise UserError(f"bench ablation: which sweep? one of {', '.join(sweeps.names())}, on the command line or as "
+                        "sweep = \"NAME\" in the --config file")
     result = sweeps.run(args.sweep, args.values, GridOptions.of(args, out="results"), out=args.out,
                         line=to_stderr)
     if not result.results:
