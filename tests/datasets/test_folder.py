@@ -212,7 +212,7 @@ def test_bad_dataset_toml_is_one_line_with_file_and_key(tmp_path):
     (tmp_path / "dataset.toml").write_text('map = ["m"]\n[evaluation]\nquery_stride = "2"\n')
     proc = run_bench("datasets", "check", "--dataset", "folder", "--data-root", tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert "dataset.toml: evaluation.query_stride = '2': expected an integer" in proc.stderr
+    assert "dataset.toml: evaluation.query_stride = '2': expected an integer" in proc.stdout
 
 
 def test_init_writes_a_template_that_reads_back(tmp_path):
@@ -279,3 +279,18 @@ def test_folder_wraps_a_yaw_given_outside_pi(tmp_path):
     _seq(tmp_path, "m", ["0.png,0.0,0,0,0", f"1.png,1.0,1,0,{repr(1.5 * np.pi)}"])
     (tmp_path / "dataset.toml").write_text('map = ["m"]\n')
     assert FolderDataset(str(tmp_path)).map_sequences()[0].frames[1].pose[2] == pytest.approx(-0.5 * np.pi)
+
+
+def test_what_stops_loading_is_listed_for_every_sequence_at_once(tmp_path):
+    """Three sequences, three different blocking problems: one check names all of them, then exits 2."""
+    _seq(tmp_path, "m", ["0.png,0.0,0,0,0", "1.png,1.0,1,0,0"], header="image,timestamp,x,y")
+    q = _seq(tmp_path, "q", ["0.png,0.0,0,0,0", "1.png,1.0,1,0,0"])
+    (q / "odometry.csv").write_text("timestamp,forward\n0.0,1\n")
+    (tmp_path / "dataset.toml").write_text('map = ["m", "gone"]\nquery = ["q"]\n')
+    proc = run_bench("datasets", "check", "--dataset", "folder", "--data-root", tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "cannot be loaded; problems: 3" in proc.stdout, proc.stdout
+    poses = tmp_path / "m" / "poses.csv"
+    assert f"{poses}:1: header needs timestamp and x,y,yaw or qx,qy,qz,qw,tx,ty,tz" in proc.stdout
+    assert f"gone: no sequence folder {tmp_path / 'gone'}" in proc.stdout
+    assert f"{q / 'odometry.csv'}:1: header needs timestamp and dx,dy,dyaw or x,y,yaw" in proc.stdout

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from topobench.cli._common import Parser, Subparsers
 
@@ -35,6 +36,13 @@ def cmd_datasets_check(args: argparse.Namespace) -> int:
     from topobench.harness.commands.dataset_tools import check_dataset
 
     check = check_dataset(args.dataset, args.set or [], args.data_root)
+    if not check.loaded:
+        print(f"{check.name}: cannot be loaded; problems: {len(check.problems)}")
+        for line in check.problems:
+            print(f"  {line}")
+        print(f"bench: error: dataset {args.dataset} cannot be loaded ({len(check.problems)} problem(s) above)",
+              file=sys.stderr)
+        return 2
     print(f"{check.name}: tolerances ({check.tolerances[0]:g} m, {check.tolerances[1]:g}°), "
           f"query stride {check.query_stride}")
     print(tabulate(check.rows, headers=["sequence", "role", "frames", "time span [s]", "trajectory [m]"]))

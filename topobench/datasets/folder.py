@@ -307,6 +307,37 @@ class FolderDataset(NamedSplitDataset):
         """(width, height) declared in dataset.toml's ``[images]`` (checked by ``datasets check``)."""
         return self.spec.image_size
 
+    def preflight(self) -> list[str]:
+        """What stops the dataset from loading, every instance at once (``bench datasets check`` lists them
+        before reading any row): dataset.toml, and per named sequence its folder, images/, poses.csv and the
+        headers of poses.csv and odometry.csv; empty when it can be read."""
+        try:
+            names = list(dict.fromkeys(self.map_names + self.query_names))
+        except UserError as exc:
+            return [str(exc)]
+        out = []
+        for name in names:
+            folder = self.root / name
+            if "/" in name or "\\" in name or name in (".", "..") or not folder.is_dir():
+                out.append(f"{name}: no sequence folder {folder}")
+                continue
+            for need in ("images", "poses.csv"):
+                if not (folder / need).exists():
+                    out.append(f"{name}: missing {folder / need}")
+            for csv_name, need in (("poses.csv", (PLANAR, SE3)), ("odometry.csv", (("dx", "dy", "dyaw"), PLANAR))):
+                path = folder / csv_name
+                if not path.is_file():
+                    continue
+                try:
+                    header, _ = read_csv(path, ("timestamp",))
+                except UserError as exc:
+                    out.append(f"{name}: {exc}")
+                    continue
+                if not any(all(c in header for c in cols) for cols in need):
+                    out.append(f"{path}:1: header needs timestamp and {' or '.join(','.join(c) for c in need)} "
+                               f"(got {','.join(header)})")
+        return out
+
     def read_traversal(self, name: str, probs: Problems) -> Traversal:
         """One sequence folder: the usable rows of poses.csv in order, their odometry (from odometry.csv, or
         derived with the documented noise), the intrinsics; every skipped row counted with its line."""

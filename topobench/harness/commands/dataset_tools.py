@@ -28,6 +28,8 @@ class DatasetCheck:
     rows: list[tuple[str, str, int, str, str]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
+    #: False when problems stop the dataset from loading at all (then :attr:`problems` lists each of them)
+    loaded: bool = True
 
 
 def _create(name: str, sets: Sequence[str], data_root: str | None = None) -> tuple[Any, Any]:
@@ -55,6 +57,10 @@ def check_dataset(name: str, sets: Sequence[str] = (), data_root: str | None = N
     entry, conf = _create(name, sets, data_root)
     try:
         ds = bound_dataset(entry, conf)
+        preflight = getattr(ds, "preflight", None)
+        blocking = preflight() if callable(preflight) else []
+        if blocking:   # what stops it from loading, all at once, before any row is read
+            return DatasetCheck(ds.name, (0.0, 0.0), 0, problems=blocking, loaded=False)
         roles = (("map", ds.map_sequences()), ("query", ds.query_sequences()))
     except UserError:
         raise
