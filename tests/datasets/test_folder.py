@@ -103,18 +103,56 @@ def test_synthetic_round_trip_gives_the_same_frames(synthetic_export):
     assert_same_frames(SyntheticDataset(route_fraction=0.12, width=64, height=48), FolderDataset(str(synthetic_export)))
 
 
-def test_synthetic_round_trip_gives_the_same_run(synthetic_export, tmp_path):
+def assert_same_runs(tmp_path, native: dict, folder_root: Path, methods: str = "vpr-ff3d,ours") -> None:
+    """The same grid (``methods``, seed 0, one worker) on the native adapter and on its export: per method and
+    query, identical metrics and identical per-frame estimates, ground truth and errors."""
     import topobench
 
-    common = {"method": "vpr-ff3d", "query": "night", "seeds": "0", "workers": 1, "quiet": True}
-    native = topobench.run_grid(dataset="synthetic-indoor", sets=list(SMALL[1::2]), out=str(tmp_path / "a"), **common)
-    folder = topobench.run_grid(dataset="folder", data_root=str(synthetic_export), out=str(tmp_path / "b"), **common)
-    assert not native.failed and not folder.failed, (native.failed, folder.failed)
-    (ra,), (rb,) = native.results, folder.results
-    assert ra.metrics == rb.metrics
-    cols = [c for c in ra.frames.columns if c.startswith(("est_", "gt_", "e_"))]
-    assert cols
-    assert ra.frames[cols].equals(rb.frames[cols])
+    common = {"method": methods, "seeds": "0", "workers": 1, "quiet": True, "query": native.pop("query", "")}
+    a = topobench.run_grid(out=str(tmp_path / "native"), **native, **common)
+    b = topobench.run_grid(dataset="folder", data_root=str(folder_root), out=str(tmp_path / "folder"), **common)
+    assert not a.failed and not b.failed, (a.failed, b.failed)
+    key = lambda r: (r.run["method"], r.run["query"])  # noqa: E731
+    ra, rb = sorted(a.results, key=key), sorted(b.results, key=key)
+    assert [key(r) for r in ra] == [key(r) for r in rb] and ra
+    for x, y in zip(ra, rb, strict=True):
+        assert x.metrics == y.metrics, key(x)
+        cols = [c for c in x.frames.columns if c.startswith(("est_", "gt_", "e_"))]
+        assert cols and x.frames[cols].equals(y.frames[cols]), key(x)
+
+
+def test_synthetic_round_trip_gives_the_same_run(synthetic_export, tmp_path):
+    assert_same_runs(tmp_path, {"dataset": "synthetic-indoor", "query": "night", "sets": list(SMALL[1::2])},
+                     synthetic_export)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["cold", "4seasons", "robotcar"])
+def test_fixture_round_trips_give_the_same_runs(tmp_path, fmt):
+    """The COLD, 4Seasons and RobotCar format fixtures: ours and vpr-ff3d give the same results read natively
+    and read back from their export (RobotCar's through the decoded pixels, with its query stride). RobotCar
+    compares ours only: vpr-ff3d's map copies the image *files* (ImageMap.save) and decodes them plainly, so
+    its native RobotCar map holds the raw Bayer PNGs (another size, and not the demosaiced pixels its
+    descriptors saw), while the export holds the decoded ones."""
+    root = tmp_path / "data"
+    root.mkdir()
+    if fmt == "cold":
+        write_cold(root)
+        native, sets = {"dataset": "cold-aliasing", "data_root": str(root)}, []
+    elif fmt == "4seasons":
+        write_4seasons(root)
+        sets = ["dataset.map_recordings=1", "dataset.query_recordings=3"]
+        native = {"dataset": "4seasons", "data_root": str(root), "sets": sets}
+    else:
+        a, b = "2015-03-03-11-31-36", "2015-08-12-15-04-18"
+        write_robotcar_sdk(root)
+        write_robotcar_traversal(root, a, n=25)
+        write_robotcar_traversal(root, b, n=25, t0=1439391858000000, rtk=False)
+        sets = [f"dataset.map_sequences={a}", f"dataset.query_sequences={b}"]
+        native = {"dataset": "robotcar", "data_root": str(root), "sets": sets}
+    flags = [x for s in sets for x in ("--set", s)]
+    out = _export(tmp_path, "--dataset", native["dataset"], "--data-root", root, *flags)
+    assert_same_runs(tmp_path, native, out, "ours" if fmt == "robotcar" else "vpr-ff3d,ours")
 
 
 # ------------------------------------------------------------------------------------------- the layout itself
