@@ -111,3 +111,7 @@ def test_the_resolved_file_beside_a_result_reruns_its_grid(tmp_path):
     flags = run_bench("run", "--method", "vpr-ff3d", "--query", "night", "--seeds", "0", "--workers", "1", *SMALL,
                       "--out", "res", cwd=tmp_path)
     assert flags.returncode == 0 and (run_dir / "result.json").stat().st_mtime_ns == before
+
+
+def test_format_toml_needs_show_config(tmp_path):
+    _one_line(run_bench("run", "--format", "toml", cwd=tmp_path), "--format toml is the format of --show-config")

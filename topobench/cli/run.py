@@ -49,6 +49,10 @@ def add_parser(sub: Subparsers) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from topobench.harness.running.api import GridOptions, run_grid
 
+    if args.format != "text" and not args.show_config:
+        from topobench.harness.errors import UserError
+
+        raise UserError(f"--format {args.format} is the format of --show-config; add --show-config")
     report = run_grid(GridOptions.of(args))
     if report.config is not None:
         from topobench.cli.experiment import show_config_toml
