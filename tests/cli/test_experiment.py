@@ -115,3 +115,16 @@ def test_the_resolved_file_beside_a_result_reruns_its_grid(tmp_path):
 
 def test_format_toml_needs_show_config(tmp_path):
     _one_line(run_bench("run", "--format", "toml", cwd=tmp_path), "--format toml is the format of --show-config")
+
+
+def test_a_plugin_command_with_its_own_config_flag_is_left_alone():
+    """Only the commands that declare experiment files read ``--config`` as one."""
+    import argparse
+
+    from topobench.cli.experiment import parse_args
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    sub.add_parser("mine").add_argument("--config")
+    args = parse_args(parser, ["mine", "--config", "not-a-toml-file.yaml"])
+    assert args.config == "not-a-toml-file.yaml" and not hasattr(args, "experiment")

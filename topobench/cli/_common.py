@@ -35,6 +35,7 @@ def add_grid_flags(parser: argparse.ArgumentParser, out_help: str, *, quiet: boo
         parser.add_argument(flag)
     parser.add_argument("--config", metavar="FILE", help="an experiment file (TOML) holding these flags and the "
                         "--set overrides ([set.SECTION] tables); flags given here override it")
+    parser.set_defaults(experiment_config=True)
 
 
 def to_stderr(text: str) -> None:

@@ -38,7 +38,7 @@ __all__ = ["parse_args", "resolved_toml", "write_resolved", "show_config_toml", 
 #: flags that take a comma list (a TOML list or one comma string)
 LIST_KEYS = frozenset({"method", "descriptor", "ff3d", "dataset", "query", "seeds", "values", "gpus"})
 #: flags an experiment file does not hold (what to do with the file itself, not the experiment)
-SKIP = frozenset({"help", "config", "show_config", "format", "version", "debug"})
+SKIP = frozenset({"help", "config", "show_config", "format", "version", "debug", "experiment_config"})
 FILE_NAME = "experiment.toml"
 
 
@@ -60,7 +60,7 @@ def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str]) -> argparse
     kept in ``args.experiment`` (TOML text) for the handler to store with its results."""
     args = parser.parse_args(argv)
     sub = _subparser(parser, getattr(args, "command", None))
-    if sub is None or "config" not in {a.dest for a in sub._actions}:
+    if sub is None or not sub.get_default("experiment_config"):   # only the commands that declare experiment files
         return args
     if getattr(args, "config", None):
         values = load(Path(args.config), sub)

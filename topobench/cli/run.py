@@ -43,7 +43,7 @@ def add_parser(sub: Subparsers) -> None:
     r.add_argument("--config", metavar="FILE", help="an experiment file (TOML) holding these flags and the --set "
                    "overrides ([set.SECTION] tables); flags given here override it")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.set_defaults(func=cmd_run, command_parser=r)
+    r.set_defaults(func=cmd_run, command_parser=r, experiment_config=True)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
