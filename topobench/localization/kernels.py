@@ -36,9 +36,9 @@ from numpy.typing import NDArray
 
 from topobench.localization.places import PlaceModels, place_bound_coeffs
 
-#: numba is installed (extra "fast"). It is imported, and the kernels of :mod:`kernels_jit` defined, on the first
-#: compiled call, not here: a process that never runs the filter (the parent of a grid, a warm rerun) does not
-#: pay numba's import (~0.5 s).
+#: numba is installed (a default dependency where it supports the interpreter). It is imported, and the kernels
+#: of :mod:`kernels_jit` defined, on the first compiled call, not here: a process that never runs the filter (the
+#: parent of a grid, a warm rerun) does not pay numba's import (~0.5 s).
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 _JIT: Any = None
 
@@ -52,7 +52,7 @@ def _jit() -> Any:
 
         if not kernels_jit.HAVE_NUMBA:
             HAVE_NUMBA = False
-            raise RuntimeError("numba is not importable (pip install 'topobench[fast]')")
+            raise RuntimeError("numba is not importable (pip install numba)")
         _JIT = kernels_jit
     return _JIT
 
@@ -98,7 +98,7 @@ def propagate_compiled(x: NDArray[np.float64], u: NDArray[np.float64], eta: NDAr
     from topobench.geometry.se2 import _v_coeffs
 
     if not HAVE_NUMBA:
-        raise RuntimeError("numba is not installed (pip install 'topobench[fast]')")
+        raise RuntimeError("numba is not installed (pip install numba)")
     x = np.ascontiguousarray(x, dtype=np.float64)
     eta = np.ascontiguousarray(eta, dtype=np.float64)
     u = np.ascontiguousarray(np.asarray(u, np.float64).reshape(-1, 3))
@@ -120,7 +120,7 @@ def weighted_mean_compiled(poses: NDArray[np.float64], weights: NDArray[np.float
     from topobench.geometry.se2 import _as, _normalised_weights, _oplus_exp_scalar, _v_coeffs
 
     if not HAVE_NUMBA:
-        raise RuntimeError("numba is not installed (pip install 'topobench[fast]')")
+        raise RuntimeError("numba is not installed (pip install numba)")
     p = _as(poses).reshape(-1, 3)
     if p.shape[0] == 0:
         raise ValueError("weighted_mean of an empty pose set")
@@ -188,7 +188,7 @@ def mode_members_compiled(xs: NDArray[np.float64], ws: NDArray[np.float64], cell
     """The compiled twin of :func:`mode_members_numpy` (a discrete result: the same cells, the same components
     (union-find, roots = smallest cell index), the component masses summed in the same particle order)."""
     if not HAVE_NUMBA:
-        raise RuntimeError("numba is not installed (pip install 'topobench[fast]')")
+        raise RuntimeError("numba is not installed (pip install numba)")
     return _jit()._mode_kernel(np.ascontiguousarray(xs, dtype=np.float64), np.ascontiguousarray(ws, dtype=np.float64),
                         float(cell), int(nth), off)
 
@@ -197,7 +197,7 @@ def assign_places_compiled(x: NDArray[np.float64], places: PlaceModels) -> NDArr
     """The numba kernel (pruned exact argmax); raises ``RuntimeError`` without numba. Rows with a non-finite
     coordinate go to the numpy reference (its NaN semantics)."""
     if not HAVE_NUMBA:
-        raise RuntimeError("numba is not installed (pip install 'topobench[fast]')")
+        raise RuntimeError("numba is not installed (pip install numba)")
     x = np.ascontiguousarray(x, dtype=np.float64)
     if not np.isfinite(x).all():
         return assign_places_numpy(x, places)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # numba is an optional dependency (extra "fast"); the numpy twin gives the same result
+try:  # numba: a default dependency where it supports this Python; the numpy twin gives the same result
     import numba as _numba
 
     HAVE_NUMBA = True
