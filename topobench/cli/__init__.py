@@ -37,6 +37,10 @@ from topobench.harness.errors import UserError
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
+#: the entry-point group of third-party plugins (:data:`topobench.harness.host.registry.ENTRY_POINT_GROUP`, repeated
+#: here so that ``bench --help`` need not import the registry; a test keeps the two equal)
+PLUGIN_GROUP = "topobench"
+
 #: the built-in command modules, in the order ``bench --help`` lists them
 COMMANDS = (run, leaderboard, ablation, aliasing, plot, report, plugins, cache, weights, perf, datasets, world)
 
@@ -50,11 +54,28 @@ def build_parser(*, plugin_commands: bool = True) -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for module in COMMANDS:
         module.add_parser(sub)
+    p.builtin_commands = frozenset(sub.choices)   # before the plugins' commands (main's start-up shortcut)
     if plugin_commands:
         from topobench.harness.host.registry import get_registry
 
         get_registry().call_each("topobench_add_commands", subparsers=sub)
     return p
+
+
+def _needs_plugin_commands(argv: Sequence[str], builtin: frozenset[str]) -> bool:
+    """Whether parsing ``argv`` needs the commands that plugins add, which means building the plugin registry
+    (importing every plugin: most of ``bench``'s start-up time). Not for a built-in command (its handler builds
+    the registry if it needs it) or ``--version``; for top-level help only when a third-party plugin is
+    installed (the built-in plugins add no command); for any other name, which may be a plugin's command; and
+    for ``bench plugins``, which must show a plugin whose command hook is broken as broken."""
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if command is not None:
+        return command not in builtin or command == "plugins"
+    if "--version" in argv:
+        return False
+    from importlib.metadata import entry_points
+
+    return bool(entry_points(group=PLUGIN_GROUP))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -65,7 +86,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     install()
     try:
-        parser = build_parser()
+        parser = build_parser(plugin_commands=False)
+        if _needs_plugin_commands(argv, parser.builtin_commands):
+            parser = build_parser()
         args = parser.parse_args(argv)
         if not getattr(args, "func", None):
             parser.print_help()
