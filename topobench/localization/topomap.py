@@ -213,13 +213,14 @@ class TopoMap(DeployableMap):
         self._decoded: OrderedDict[int, np.ndarray] = OrderedDict()
         order = np.argsort(rep_place, kind="stable")
         self._by_place = np.split(order, np.cumsum(np.bincount(rep_place, minlength=places.n_places))[:-1])
+        # the representatives' unit rows, made when the map is built or loaded (offline), not on the first
+        # query frame: at 100k representatives that is a second and a half of the first frame's latency
+        self._unit = unit_rows(self.rep_desc)
+        self._unit_buf = np.empty_like(self._unit)
 
     def unit_desc(self, reps: np.ndarray) -> np.ndarray:
         """The representatives' descriptors as float64 unit rows (:func:`~topobench.localization.retrieval.unit_rows`
-        of the whole map, made once), gathered into a reused buffer: valid until the next call."""
-        if getattr(self, "_unit", None) is None:
-            self._unit = unit_rows(self.rep_desc)
-            self._unit_buf = np.empty_like(self._unit)
+        of the whole map, made with the map), gathered into a reused buffer: valid until the next call."""
         # mode="clip": numpy buffers ``out`` (a fresh allocation) under the default mode="raise"; the indices
         # come from reps_of and are in range
         return np.take(self._unit, reps, axis=0, out=self._unit_buf[:len(reps)], mode="clip")

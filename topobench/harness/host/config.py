@@ -44,6 +44,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "d_min": 0.10,
         "d_max": 0.50,
     },
+    "retrieval": {
+        "index": "exact",              # vpr-ff3d's top-K over the full map: exact (the paper's baseline) | hnsw
+    },
     "appearance": {
         "density": "distance1d",       # DESIGN §6: distance1d (ALLOM's form) | isotropic
     },
@@ -69,6 +72,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "appearance.density": ("distance1d", "isotropic"),
     "alignment.rotation": ("auto", "positions", "headings", "joint"),
     "filter.mode": ("place", "global"),
+    "retrieval.index": ("exact", "hnsw"),
     "allom.weighting": ("exp", "fidelity"),
 }
 
@@ -81,6 +85,8 @@ NOTES: dict[str, str] = {
     "references.d_min": "a cosine distance in the descriptor's own scale",
     "references.d_max": "a cosine distance in the descriptor's own scale",
     "map.tau_diversity": "a cosine distance in the descriptor's own scale",
+    "retrieval.index": "exact: the float64 top-K (float32 screening within a proven error bound); hnsw: faiss's "
+                       "approximate graph (pip install faiss-cpu), recall below 1 possible",
 }
 
 

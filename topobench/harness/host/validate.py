@@ -50,6 +50,7 @@ CORE_SPECS: dict[str, Spec] = {
     "references.d_min": Spec(float, 0.0, 2.0),       # cosine distances
     "references.d_max": Spec(float, 0.0, 2.0, lo_open=True),
     "appearance.density": Spec(str, choices=("distance1d", "isotropic")),
+    "retrieval.index": Spec(str, choices=("exact", "hnsw")),
     "alignment.rotation": Spec(str, choices=("auto", "positions", "headings", "joint")),
     "alignment.inlier_sigmas": Spec(float, 0.0, lo_open=True),
     "allom.n_places": Spec(int, 0),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]

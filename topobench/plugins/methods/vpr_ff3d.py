@@ -17,7 +17,7 @@ import numpy as np
 from topobench.harness.specs import DeployableMap, Estimate, Method, MethodContext, QueryFrame
 from topobench.localization.images import LazyImage, decode_image, file_source, query_image
 from topobench.localization.metric import metric_observation, require_ff3d
-from topobench.localization.retrieval import retrieve, unit_rows
+from topobench.localization.retrieval import build_index, retrieve, unit_rows
 from topobench.localization.topomap import load_npz, save_npz
 
 #: ``retrieve`` and ``unit_rows`` live in topobench.localization.retrieval; re-exported for old imports
@@ -98,11 +98,11 @@ class VprFF3D(Method):
         k = int(cfg["references"]["k"])
         rotation = self.rotation_mode(cfg)
         with context.timer("references"):
-            unit_desc = unit_rows(m.desc)
+            index = build_index(m.desc, cfg["retrieval"]["index"])
         for q in query_stream:
             diag: dict[str, Any] = {}
             with context.timer("references"):
-                refs = retrieve(unit_desc, q.descriptor, k, normalized=True)
+                refs = index.search(q.descriptor, k)
             with context.timer("decode"):
                 q_img = query_image(q)
                 ref_imgs = [m.lazy_image(int(r)) for r in refs]   # decoded on an FF3D cache miss
