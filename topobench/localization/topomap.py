@@ -18,8 +18,8 @@ from topobench.localization.places import PlaceModels, pose_loglik
 from topobench.localization.retrieval import unit_rows
 
 __all__ = ["pose_features", "standardize", "cluster_places", "reassign_noise", "place_models",
-           "select_representatives", "calibrate_diversity", "PlaceModels", "appearance_loglik", "pose_loglik",
-           "TopoMap"]
+           "select_representatives", "calibrate_diversity", "place_members", "PlaceModels", "appearance_loglik",
+           "pose_loglik", "TopoMap"]
 
 
 def pose_features(poses: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -63,6 +63,19 @@ def cluster_places(poses: NDArray[np.float64], min_cluster_size: int = 50, min_s
     return reassign_noise(f, labels)
 
 
+def place_members(labels: NDArray[np.int64], n_places: int | None = None) -> list[NDArray[np.int64]]:
+    """Each place's member indices, ascending (``np.flatnonzero(labels == j)`` for every ``j``, in one stable
+    sort: O(N log N) instead of O(N·M) for M places). Negative labels (noise) belong to no place."""
+    labels = np.asarray(labels)
+    m = (int(labels.max()) + 1 if labels.size else 0) if n_places is None else int(n_places)
+    if m <= 0:
+        return []
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels[labels >= 0], minlength=m)[:m]
+    start = int((labels < 0).sum())
+    return np.split(order[start:start + int(counts.sum())], np.cumsum(counts)[:-1])
+
+
 def _fps_steps(desc: NDArray[np.float32]) -> Iterator[tuple[int, float]]:
     """Farthest-point order in cosine distance: yields ``(index, δ)`` where δ is the new sample's distance to
     the samples yielded before it (``+inf`` for the first, the sample most similar to the normalised mean).
@@ -76,15 +89,13 @@ def _fps_steps(desc: NDArray[np.float32]) -> Iterator[tuple[int, float]]:
     mean /= np.linalg.norm(mean) + 1e-12
     first = int(np.argmax(d @ mean))
     yield first, float("inf")
-    selected = [first]
     delta = 1.0 - d @ d[first]               # min cosine distance to the selected set
-    delta[first] = -np.inf
-    while len(selected) < n:
+    delta[first] = -np.inf                   # selected: stays −∞ under np.minimum
+    for _ in range(n - 1):
         i = int(np.argmax(delta))
         yield i, float(delta[i])
-        selected.append(i)
-        delta = np.minimum(delta, 1.0 - d @ d[i])
-        delta[selected] = -np.inf
+        np.minimum(delta, 1.0 - d @ d[i], out=delta)
+        delta[i] = -np.inf
 
 
 def select_representatives(desc: NDArray[np.float32], tau: float = 0.075, min_count: int = 2) -> list[int]:
@@ -116,8 +127,10 @@ def calibrate_diversity(desc: NDArray[np.float32], labels: NDArray[np.int64], fr
     labels = np.asarray(labels)
     n = int((labels >= 0).sum())
     per_place, floors = [], []
-    for j in np.unique(labels[labels >= 0]):
-        deltas = np.array([dl for _, dl in _fps_steps(desc[labels == j])])
+    for members in place_members(labels):
+        if not len(members):
+            continue
+        deltas = np.array([dl for _, dl in _fps_steps(desc[members])])
         per_place.append(np.sort(deltas))             # ascending
         floors.append(min(min_count, len(deltas)))
     def total(tau: float) -> int:
@@ -154,8 +167,7 @@ def place_models(poses: NDArray[np.float64], desc: NDArray[np.float32], labels: 
     mu_d = np.zeros((M, D), np.float32)
     s2 = np.zeros(M)
     counts = np.bincount(labels, minlength=M)
-    for j in range(M):
-        m = labels == j
+    for j, m in enumerate(place_members(labels, M)):
         mu_p[j] = se2.weighted_mean(poses[m])
         cov[j] = se2.tangent_covariance(poses[m], None, mu_p[j]) + regularizer * np.eye(3)
         mu_d[j] = desc[m].mean(axis=0)

@@ -26,6 +26,7 @@ from topobench.localization.topomap import (
     appearance_loglik,
     calibrate_diversity,
     cluster_places,
+    place_members,
     place_models,
     select_representatives,
 )
@@ -80,8 +81,7 @@ class Ours(Method):
             calibrated = {"fraction": self.calibrate, "scale": scale, "tau_diversity": tau,
                           "d_min": rc["d_min"] * scale, "d_max": min(2.0, rc["d_max"] * scale)}
         rep_idx, rep_place = [], []
-        for j in range(places.n_places):
-            members = np.flatnonzero(labels == j)
+        for j, members in enumerate(place_members(labels, places.n_places)):
             sel = select_representatives(desc[members], tau, mc["min_representatives"])
             rep_idx += members[sel].tolist()
             rep_place += [j] * len(sel)
