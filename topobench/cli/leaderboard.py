@@ -12,7 +12,11 @@ def add_parser(sub: Subparsers) -> None:
     lb = sub.add_parser("leaderboard", help="aggregate stored results into the paper's Table 2 layout")
     lb.add_argument("results", nargs="+", help="results directories (or run directories)")
     lb.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv", "json", "html", "plain"])
-    lb.add_argument("--by", default="method", help="comma list of run fields to group by (default method)")
+    lb.add_argument("--by", default="", help="comma list of run fields to break rows down by, e.g. query (rows are "
+                    "always one per method, descriptor, FF3D model and differing config value; a row aggregates "
+                    "over seeds and starts)")
+    lb.add_argument("--merge", default="", help="comma list of row fields to average over instead: descriptor, "
+                    "ff3d, config, method (the output says what it merged)")
     lb.add_argument("--where", action="append", metavar="KEY=VALUE", help="keep runs whose field equals value")
     lb.add_argument("--matrix", metavar="ROWS,COLS", help="a ROWS × COLS matrix per method instead (the "
                     "descriptor × FF3D matrix: descriptor,ff3d)")
@@ -28,8 +32,9 @@ def add_parser(sub: Subparsers) -> None:
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     from topobench.harness.commands.outputs import leaderboard
 
-    by = [b for b in (args.by or "method").split(",") if b]
+    by = [b for b in (args.by or "").split(",") if b]
+    merge = [m for m in (args.merge or "").split(",") if m]
     board = leaderboard(args.results, by=by, where=args.where or [], matrix=args.matrix, metric=args.metric,
-                        latency=args.latency, ci=args.ci, fmt=args.format)
+                        latency=args.latency, ci=args.ci, fmt=args.format, merge=merge)
     print(board.text)
     return 0

@@ -58,9 +58,10 @@ def write_report(results: Sequence[RunResult], path: Path, title: str = "topoben
         parts.append(f'<p class="note">{html.escape(note)}</p>')
 
     parts.append("<h2>Leaderboard (paper Table 2 layout)</h2>")
-    by = ["method"] + [f for f in ("descriptor", "ff3d") if df[f].nunique(dropna=False) > 1]
-    lb_html = render(leaderboard(df, by=by, latency=True), "html", by=by)
-    parts.append(_tables_html(lb_html, labels=1 + len(by)))   # dataset + the group fields
+    board = leaderboard(df, latency=True)    # one row per method × descriptor × FF3D × differing config
+    by = board.attrs["row_keys"]
+    lb_html = render(board, "html", by=by)
+    parts.append(_tables_html(lb_html, labels=1 + len(by)))   # dataset + the row-key fields
 
     parts.append("<h2>Descriptor × FF3D matrix (AUC<sub>avg</sub>)</h2>")
     for block in render_matrix(matrix(df, "descriptor", "ff3d", "auc_avg"), "html").split("<h3>"):

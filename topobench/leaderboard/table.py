@@ -113,16 +113,75 @@ def _filter(df: pd.DataFrame, where: dict[str, str] | None) -> pd.DataFrame:
     return df
 
 
-def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[str, str] | None = None,
-                latency: bool = False, ci: float | None = None, n_boot: int = 1000,
-                rng: np.random.Generator | None = None) -> pd.DataFrame:
-    """One row per (dataset, *by): the Table 2 columns, run/seed counts, a flag for incomplete seeds.
+#: the fields that say what a row measured: every leaderboard row is one combination of them (and of the
+#: configuration values that differ among its runs); seeds, queries and starts are what a row aggregates over
+IDENTITY = ("method", "descriptor", "ff3d")
+#: fields a row never splits on: a row's trials
+AGGREGATED = ("seed", "query", "start")
 
-    ``latency`` adds the online latency per frame (and its FF3D share) from the stored timings; ``ci``
-    (e.g. 95) adds bootstrap confidence intervals ``<key>_lo``/``<key>_hi`` over frames and seeds
-    (:func:`topobench.leaderboard.stats.bootstrap_cell`; reads each run's frames table).
+
+def _describes_the_experiment(col: str) -> bool:
+    """Whether config column ``col`` (``config.<section>.<key>``) can change what a run measures. Where the data
+    lives (``dataset.root``) and how a plugin is run (``device``, ``batch_size``, ``cache_size``, a weights path,
+    whose content the provenance checks) do not split rows."""
+    return col != "config.dataset.root" and not col.endswith((".device", ".batch_size", ".cache_size", ".weights"))
+
+
+def _short(col: str) -> str:
+    """``config.core.filter.alpha`` → ``filter.alpha``; ``config.dataset.seed`` → ``dataset.seed``."""
+    return col.removeprefix("config.").removeprefix("core.")
+
+
+def config_labels(df: pd.DataFrame, keys: Sequence[str]) -> pd.Series:
+    """Per run, a short label of the configuration values that differ among the runs sharing ``keys`` (and
+    dataset), e.g. ``filter.alpha=0.9``: runs that differ in any of them are never averaged into one row.
+    Empty where a group's runs agree on every value."""
+    cols = [c for c in df.columns if c.startswith("config.") and _describes_the_experiment(c) and c not in keys]
+    labels = pd.Series("", index=df.index, dtype=object)
+    if not cols:
+        return labels
+    text = df[cols].map(lambda v: json.dumps(v, default=str) if isinstance(v, (list, dict)) else
+                        ("–" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v)))
+    for _, idx in df.groupby([*keys, "dataset"], dropna=False, sort=False).groups.items():
+        g = text.loc[idx]
+        varying = [c for c in cols if g[c].nunique() > 1]
+        if varying:
+            labels.loc[idx] = [", ".join(f"{_short(c)}={row[c]}" for c in varying) for _, row in g.iterrows()]
+    return labels
+
+
+def leaderboard(df: pd.DataFrame, by: Sequence[str] = (), where: dict[str, str] | None = None,
+                latency: bool = False, ci: float | None = None, n_boot: int = 1000,
+                rng: np.random.Generator | None = None, merge: Sequence[str] = ()) -> pd.DataFrame:
+    """One row per dataset and combination of method, descriptor, FF3D model and the configuration values that
+    differ among the selected runs (column ``config``, when any do): the Table 2 columns, run/seed counts, a
+    flag for incomplete seeds. Seeds, queries and starts are aggregated over (``eq:overall``'s protocol).
+
+    ``by`` adds fields to break rows down by (e.g. ``query``); ``merge`` names identity fields to average over
+    instead (``descriptor``, ``ff3d``, ``config``, ``method``): the table's ``attrs["merged"]`` says what was
+    merged. ``attrs["row_keys"]`` lists the row-key columns. ``latency`` adds the online latency per frame (and
+    its FF3D share) from the stored timings; ``ci`` (e.g. 95) adds bootstrap confidence intervals
+    ``<key>_lo``/``<key>_hi`` over frames and seeds (:func:`topobench.leaderboard.stats.bootstrap_cell`; reads
+    each run's frames table).
     """
     df = _filter(df, where)
+    for key in merge:
+        if key not in (*IDENTITY, "config"):
+            raise UserError(f"--merge {key}: expected some of {', '.join((*IDENTITY, 'config'))}")
+    for key in by:
+        if key in ("seed", "start"):
+            raise UserError(f"--by {key}: a row aggregates over seeds and starts; filter with --where {key}=… instead")
+    df = df.copy()
+    ident = [k for k in IDENTITY if k not in merge]
+    merged = {k: sorted({str(v) for v in df[k]}) for k in IDENTITY if k in merge and k in df and df[k].nunique() > 1}
+    df["config"] = "" if "config" in merge else config_labels(df, [*ident, *by])
+    if "config" in merge:
+        merged_cfg = config_labels(df.drop(columns="config"), ident)
+        if merged_cfg.astype(bool).any():
+            merged["config"] = sorted(set(merged_cfg) - {""})
+    keys_by = [*ident, *(["config"] if df["config"].astype(bool).any() else []),
+               *[b for b in by if b not in ident and b != "config"]]
+    by = keys_by
     for key in by:
         if key not in df:
             raise UserError(f"--by {key}: no such field; fields: {', '.join(sorted(df.columns))}")
@@ -152,10 +211,20 @@ def leaderboard(df: pd.DataFrame, by: Sequence[str] = ("method",), where: dict[s
             for k, (lo, hi) in bounds.items():
                 row[f"{k}_lo"], row[f"{k}_hi"] = lo, hi
         rows.append(row)
-    out = pd.DataFrame(rows).sort_values(["dataset", *by]).reset_index(drop=True)
+    out = pd.DataFrame(rows).sort_values(["dataset", *by], key=lambda c: c.astype(str)).reset_index(drop=True)
     if "method" in out:
         out["keeps_images"] = [_keeps_images(m) for m in out["method"]]
+    out.attrs["row_keys"] = list(by)
+    out.attrs["merged"] = merged
     return out
+
+
+def merged_note(table: pd.DataFrame) -> str | None:
+    """The line that says what ``--merge`` averaged into each row."""
+    merged = table.attrs.get("merged") or {}
+    if not merged:
+        return None
+    return "merged (--merge): " + "; ".join(f"{k} over {', '.join(v)}" for k, v in merged.items())
 
 
 def _keeps_images(method: str) -> bool:
@@ -189,6 +258,9 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
         return table.to_csv(index=False)
     columns = dict(COLUMNS) | {k: v for k, v in LATENCY_COLUMNS.items() if k in table}
     shown = table.astype(object)
+    for col in (*IDENTITY, "config"):      # a run without an FF3D model (ALLOM) shows "–", not nan or None
+        if col in shown:
+            shown[col] = ["–" if v is None or (isinstance(v, float) and np.isnan(v)) else v for v in shown[col]]
     underline = set()
     if "keeps_images" in table:
         for _, idx in table.groupby("dataset").groups.items():

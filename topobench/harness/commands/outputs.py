@@ -74,10 +74,12 @@ class Leaderboard:
     matrices: dict[str, pd.DataFrame] | None = None
 
 
-def leaderboard(paths: Sequence[PathLike], *, by: Sequence[str] = ("method",), where: Where = None,
+def leaderboard(paths: Sequence[PathLike], *, by: Sequence[str] = (), where: Where = None,
                 matrix: str | Sequence[str] | None = None, metric: str = "auc_avg", latency: bool = False,
-                ci: float | None = None, fmt: str = "markdown") -> Leaderboard:
-    """Aggregate the results under ``paths`` (paper Table 2 layout), grouped ``by`` run fields; ``matrix``
+                ci: float | None = None, fmt: str = "markdown", merge: Sequence[str] = ()) -> Leaderboard:
+    """Aggregate the results under ``paths`` (paper Table 2 layout): one row per method, descriptor, FF3D model
+    and differing configuration (:func:`topobench.leaderboard.table.leaderboard`), broken down further ``by``
+    run fields, averaged over the ``merge`` fields (said in a note); ``matrix``
     (two fields as a comma list or a pair, e.g. descriptor,ff3d) gives a ROWS × COLS matrix of ``metric``
     per method instead; ``latency`` adds the online latency columns, ``ci`` bootstrap confidence intervals
     at that level."""
@@ -95,11 +97,11 @@ def leaderboard(paths: Sequence[PathLike], *, by: Sequence[str] = ("method",), w
         return Leaderboard(T.render_matrix(mats, fmt), matrices=mats)
     if ci is not None and not 0 < ci < 100:
         raise UserError(f"--ci {ci:g}: expected a confidence level in (0, 100), e.g. 95")
-    table = T.leaderboard(df, by=list(by), where=where, latency=latency, ci=ci)
-    text = T.render(table, fmt, by=list(by))
-    note = T.tolerance_note(df)
-    if note and fmt not in ("csv", "json"):
-        text += "\n\n" + note
+    table = T.leaderboard(df, by=list(by), where=where, latency=latency, ci=ci, merge=list(merge))
+    text = T.render(table, fmt, by=table.attrs["row_keys"])
+    for note in (T.tolerance_note(df), T.merged_note(table)):
+        if note and fmt not in ("csv", "json"):
+            text += "\n\n" + note
     return Leaderboard(text, table=table)
 
 

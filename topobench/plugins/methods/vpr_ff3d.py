@@ -71,7 +71,7 @@ class VprFF3D(Method):
     cost_hint = 2.0   # an FF3D call with K = 9 full-size references on every frame
     keeps_images = True
     map_type = ImageMap
-    config_sections = ("references", "alignment")
+    config_sections = ("references", "alignment", "retrieval")
     summary_keys = ("fallback",)
     default_conf: dict[str, Any] = {}
     #: ``alignment.rotation=auto``: the rotation from the references' heading offsets. Measured on the validation
