@@ -57,7 +57,8 @@ class FailingFF3D:
 
 
 def _context(ff3d):
-    return SimpleNamespace(ff3d=ff3d, config={"alignment": {"inlier_sigmas": 2.5}}, timer=StageTimer())
+    return SimpleNamespace(ff3d=ff3d, config={"alignment": {"inlier_sigmas": 3.0, "prior_scale": 0.05}},
+                           timer=StageTimer())
 
 
 def _images(n: int) -> list[np.ndarray]:

@@ -1,4 +1,6 @@
-"""Sim(2) similarity transforms: closed-form Umeyama fit and a robust LMedS estimator (DESIGN §6)."""
+"""Sim(2) similarity transforms: closed-form Umeyama fit, a robust LMedS estimator and :func:`robust_fit`, the
+alignment's rule for every n ≥ 2 (LMedS where its median is informative, a prior-gated least-squares fit below;
+DESIGN §6)."""
 
 from __future__ import annotations
 
@@ -10,7 +12,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from topobench.geometry.se2 import wrap
 
-__all__ = ["Sim2", "DegenerateAlignment", "umeyama", "lmeds", "robust_scale"]
+__all__ = ["Sim2", "DegenerateAlignment", "umeyama", "lmeds", "robust_scale", "robust_fit", "gated_least_squares",
+           "LMEDS_MIN_N", "order_statistic"]
 
 
 class DegenerateAlignment(ValueError):
@@ -151,12 +154,14 @@ def lmeds(
     return _lmeds(*_check(src, dst), max_subsets=max_subsets, inlier_sigmas=inlier_sigmas, rng=rng)
 
 
-def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int = 200, inlier_sigmas: float = 2.5,
-           rng: np.random.Generator | None = None) -> tuple[Sim2, NDArray[np.bool_]]:
-    """:func:`lmeds` of checked points (float64 (n, 2), finite, n ≥ 2)."""
+def _candidates(s: NDArray[np.float64], d: NDArray[np.float64], max_subsets: int,
+                rng: np.random.Generator | None) -> tuple[NDArray[np.complex128], NDArray[np.complex128],
+                                                          NDArray[np.float64]]:
+    """The 2-point candidate fits ``z ↦ a z + t`` (complex: ``a = scale · e^{iφ}``) and their squared residuals
+    at every point, ``(n_candidates, n)``: all pairs when there are at most ``max(max_subsets, 45)`` of them,
+    else ``max_subsets`` pairs drawn with ``rng`` (a fixed seed if absent); pairs of coincident source points
+    determine nothing and are left out."""
     n = s.shape[0]
-    if n == 2:
-        return _umeyama(s, d), np.ones(2, dtype=bool)
     n_pairs = n * (n - 1) // 2
     if n_pairs <= max(max_subsets, 45):
         i, j = _all_pairs(n)
@@ -175,6 +180,16 @@ def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int =
     a = (zd[j] - zd[i]) / ds  # scale · e^{iφ}
     t = zd[i] - a * zs[i]
     res2 = np.abs(a[:, None] * zs[None, :] + t[:, None] - zd[None, :]) ** 2
+    return a, t, res2
+
+
+def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int = 200, inlier_sigmas: float = 2.5,
+           rng: np.random.Generator | None = None) -> tuple[Sim2, NDArray[np.bool_]]:
+    """:func:`lmeds` of checked points (float64 (n, 2), finite, n ≥ 2)."""
+    n = s.shape[0]
+    if n == 2:
+        return _umeyama(s, d), np.ones(2, dtype=bool)
+    a, t, res2 = _candidates(s, d, max_subsets, rng)
     med = _row_median(res2)
     best = int(np.argmin(med))
     sigma = robust_scale(med[best], n)
@@ -187,3 +202,121 @@ def _lmeds(s: NDArray[np.float64], d: NDArray[np.float64], *, max_subsets: int =
             pass
     ab, tb = a[best], t[best]
     return Sim2(float(np.abs(ab)), float(np.angle(ab)), np.array([tb.real, tb.imag])), inliers
+
+
+#: The fewest correspondences for which :func:`robust_fit` uses LMedS. A 2-point minimal fit is exact, so two of
+#: the n squared residuals of every candidate are 0 and the h-th order statistic (``h = ⌊(n + p + 1)/2⌋``,
+#: p = 2) rests on ``h − 2`` free residuals only: 1 for n = 3 (the rejected third point of the old rule), 2 for
+#: n = 4 … 6, 3 from n = 7 on. Below 7 the median says too little; there a scale known in advance gates the fit.
+LMEDS_MIN_N = 7
+
+
+def order_statistic(n: int, p: int = 2) -> int:
+    """Rousseeuw & Leroy's ``h = ⌊(n + p + 1)/2⌋`` (1-based): the order statistic of the squared residuals that
+    LMedS minimises for the highest breakdown point, with ``p = 2`` points in a minimal Sim(2) sample."""
+    return (n + p + 1) // 2
+
+
+def gated_least_squares(src: ArrayLike, dst: ArrayLike, *, prior_scale: float, inlier_sigmas: float = 3.0
+                        ) -> tuple[Sim2, NDArray[np.bool_]]:
+    """A least-squares (Umeyama) fit on the largest set of points consistent at a scale known in advance.
+
+    Every subset of two or more points gives a least-squares candidate; its consensus is the points whose
+    residual is at most ``k σ₀`` (``k = inlier_sigmas``, ``σ₀ = prior_scale``). The candidate with the largest
+    consensus wins, ties going to the smallest truncated cost ``Σ min(‖r‖², (k σ₀)²)``; the result is the
+    Umeyama fit of its consensus. This is RANSAC's consensus with a fixed threshold (Fischler & Bolles 1981)
+    and MSAC's tie-break (Torr & Zisserman 2000), searched exhaustively (2ⁿ − n − 1 candidates: 57 at n = 6).
+
+    ``σ₀`` is the per-axis standard deviation of a good correspondence's residual in metres, fixed before the
+    fit (config ``alignment.prior_scale``), never estimated from this fit's residuals: with n ≤ 6 they have
+    ``2n − 4`` degrees of freedom, too few for a scale (the fault of LMedS at n = 3, where any pair fits exactly
+    and the third point is always rejected). Good points with isotropic Gaussian noise at σ₀ all fit the
+    all-points candidate: ``‖r‖²/σ₀² ≤ χ²₂`` for a least-squares residual, so each fails the gate with
+    probability below ``exp(−k²/2)`` (1.1 % at k = 3). With n = 3 one outlier cannot be told from the good
+    points (every pair is an exact fit with consensus 2); from n = 4 one gross outlier is outvoted.
+    Returns ``(transform, inlier_mask)``.
+    """
+    s, d = _check(src, dst)
+    return _gated(s, d, prior_scale, inlier_sigmas)
+
+
+_SUBSETS: dict[int, NDArray[np.float64]] = {}
+
+
+def _subsets(n: int) -> NDArray[np.float64]:
+    """Every subset of ``range(n)`` with at least two members as rows of a 0/1 matrix (memoised, read-only),
+    largest first."""
+    m = _SUBSETS.get(n)
+    if m is None:
+        rows = [[1.0 if i in c else 0.0 for i in range(n)]
+                for size in range(n, 1, -1) for c in combinations(range(n), size)]
+        m = _SUBSETS[n] = np.array(rows)
+        m.flags.writeable = False
+    return m
+
+
+def _gated(s: NDArray[np.float64], d: NDArray[np.float64], prior_scale: float, inlier_sigmas: float
+           ) -> tuple[Sim2, NDArray[np.bool_]]:
+    n = s.shape[0]
+    if n == 2:
+        return _umeyama(s, d), np.ones(2, dtype=bool)
+    m = _subsets(n)
+    size = m.sum(axis=1)
+    zs = s[:, 0] + 1j * s[:, 1]
+    zd = d[:, 0] + 1j * d[:, 1]
+    mu_s, mu_d = (m @ zs) / size, (m @ zd) / size
+    sc = zs[None, :] - mu_s[:, None]
+    var = (m * np.abs(sc) ** 2).sum(axis=1)
+    ok = var > 1e-18 * size                      # subsets of coincident points determine nothing
+    if not ok.any():
+        raise DegenerateAlignment("all source points coincide")
+    a = (m * (zd[None, :] - mu_d[:, None]) * np.conj(sc)).sum(axis=1) / np.where(ok, var, 1.0)
+    r2 = np.abs(a[:, None] * sc + mu_d[:, None] - zd[None, :]) ** 2   # the complex form of Umeyama's fit
+    thresh2 = max((inlier_sigmas * prior_scale) ** 2, 1e-18)
+    count = np.where(ok, (r2 <= thresh2).sum(axis=1), -1)
+    cost = np.minimum(r2, thresh2).sum(axis=1)
+    best = np.flatnonzero(count == count.max())
+    best = int(best[np.argmin(cost[best])])
+    keep = r2[best] <= thresh2
+    if keep.sum() < 2:                           # nothing consistent: the best candidate's own points
+        keep = m[best] > 0
+    return _umeyama(s[keep], d[keep]), keep
+
+
+def robust_fit(src: ArrayLike, dst: ArrayLike, *, prior_scale: float, inlier_sigmas: float = 3.0,
+               max_subsets: int = 200, rng: np.random.Generator | None = None) -> tuple[Sim2, NDArray[np.bool_]]:
+    """The metric alignment's Sim(2) fit (paper ``sec:description:metric_pose_estimation``), defined for n ≥ 2.
+
+    - n < :data:`LMEDS_MIN_N`: :func:`gated_least_squares` with the prior scale σ₀.
+    - otherwise Least Median of Squares in Rousseeuw & Leroy's form (*Robust Regression and Outlier Detection*,
+      1987, ch. 4–5): the 2-point candidate (all pairs up to ``max_subsets``, else drawn with ``rng``) with the
+      smallest h-th squared residual ``r²_(h)``, ``h`` = :func:`order_statistic`; the preliminary scale
+      ``s₀ = (1 + 5/(n − p)) √(r²_(h) / F⁻¹_χ²₂((h − ½)/n))`` (their small-sample factor; the χ²₂ quantile of
+      2-D residuals); inliers ``‖r‖ ≤ k s₀``; then their reweighted least squares: an Umeyama refit on the
+      inliers, the scale ``σ* = √(Σ‖r‖² / (2 n_in − 4))`` of its residuals, floored at σ₀, and one more gate
+      and refit at ``k σ*``.
+
+    ``k = inlier_sigmas``; 3 carries Rousseeuw & Leroy's 1-D cutoff 2.5 (98.8 % of Gaussian inliers kept) to
+    2-D residual norms at about the same coverage (``1 − e^{−k²/2}`` = 98.9 %). Returns
+    ``(transform, inlier_mask)``.
+    """
+    s, d = _check(src, dst)
+    n = len(s)
+    if n < LMEDS_MIN_N:
+        return _gated(s, d, prior_scale, inlier_sigmas)
+    h = order_statistic(n)
+    a, t, res2 = _candidates(s, d, max_subsets, rng)
+    kth = np.partition(res2, h - 1, axis=1)[:, h - 1]
+    best = int(np.argmin(kth))
+    s0 = (1.0 + 5.0 / (n - 2)) * np.sqrt(kth[best] / (-2.0 * np.log(1.0 - (h - 0.5) / n)))
+    keep = res2[best] <= max((inlier_sigmas * max(s0, prior_scale)) ** 2, 1e-18)
+    if keep.sum() < 2:
+        ab, tb = a[best], t[best]
+        return Sim2(float(np.abs(ab)), float(np.angle(ab)), np.array([tb.real, tb.imag])), keep
+    fit = _umeyama(s[keep], d[keep])
+    r2 = ((fit.apply(s) - d) ** 2).sum(axis=1)
+    sigma = np.sqrt(r2[keep].sum() / (2 * keep.sum() - 4)) if keep.sum() > 2 else s0
+    final = r2 <= (inlier_sigmas * max(sigma, prior_scale)) ** 2
+    if final.sum() >= 2 and not np.array_equal(final, keep):
+        return _umeyama(s[final], d[final]), final
+    return fit, keep

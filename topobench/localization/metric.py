@@ -52,11 +52,14 @@ def _circmean(a: NDArray[np.float64]) -> float:
 
 
 def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rotation: str = "positions",
-                inlier_sigmas: float = 2.5, rng: np.random.Generator | None = None) -> Alignment:
+                inlier_sigmas: float = 3.0, prior_scale: float = 0.05,
+                rng: np.random.Generator | None = None) -> Alignment:
     """Fit Sim(2) from the references' estimated planar poses ``est[1:]`` to their map poses and apply it to the
     query ``est[0]``.
 
-    ``rotation``: ``positions`` (the paper: LMedS over Umeyama fits of positions only), ``headings`` (rotation
+    The position fit is :func:`~topobench.geometry.sim2.robust_fit` (LMedS from 7 references, below that the
+    least-squares fit of the largest set within ``inlier_sigmas · prior_scale`` metres).
+    ``rotation``: ``positions`` (the paper: the robust fit of positions only), ``headings`` (rotation
     = circular mean of map yaw − estimated yaw over the position inliers, then scale and translation by least
     squares), ``joint`` (circular mean of both rotations). References with non-finite estimates are ignored.
     """
@@ -70,7 +73,7 @@ def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rot
     if ok.sum() < 2:
         raise DegenerateAlignment(f"{int(ok.sum())} usable references; at least 2 are needed")
     src, dst = est[1:][ok], map_poses[ok]
-    t, inl = sim2.lmeds(src[:, :2], dst[:, :2], inlier_sigmas=inlier_sigmas, rng=rng)
+    t, inl = sim2.robust_fit(src[:, :2], dst[:, :2], prior_scale=prior_scale, inlier_sigmas=inlier_sigmas, rng=rng)
     if rotation != "positions":
         phi_h = _circmean(se2.wrap(dst[inl, 2] - src[inl, 2]))
         phi = phi_h if rotation == "headings" else _circmean(np.array([phi_h, t.rotation]))
@@ -93,7 +96,8 @@ def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rot
 
 
 def observe(ff3d, images: list, intrinsics: NDArray[np.float64] | None,
-            ref_map_poses: NDArray[np.float64], *, rotation: str, inlier_sigmas: float, timer) -> Alignment:
+            ref_map_poses: NDArray[np.float64], *, rotation: str, inlier_sigmas: float, timer,
+            prior_scale: float = 0.05) -> Alignment:
     """The metric observation of one step: the FF3D call on query + references (``eq:metric_model_call``),
     planar projection and robust Sim(2) alignment to the references' map poses. Raises ``FF3DFailure`` or
     :class:`DegenerateAlignment` when there is none. ``timer`` times the stages ``ff3d`` and ``alignment``.
@@ -110,7 +114,8 @@ def observe(ff3d, images: list, intrinsics: NDArray[np.float64] | None,
         out = ff3d.infer(images, intrinsics)
     poses = out.poses if isinstance(out, FF3DOutput) else np.asarray(out)
     with timer("alignment"):
-        return align_query(planar_poses(poses), ref_map_poses, rotation=rotation, inlier_sigmas=inlier_sigmas)
+        return align_query(planar_poses(poses), ref_map_poses, rotation=rotation, inlier_sigmas=inlier_sigmas,
+                           prior_scale=prior_scale)
 
 
 def require_ff3d(context: MethodContext, method: str) -> FF3DModel:
@@ -135,7 +140,7 @@ def metric_observation(context: MethodContext, query_image: Any, query_K: NDArra
     ``refs`` index ``map_poses`` and ``map_K`` (the map's intrinsics, or ``None``); ``ref_images`` are the
     references' images in the same order (arrays or lazy images). The stacked intrinsics are the query's on top
     of the references' when both are known, else ``None``. ``context`` gives the FF3D model, the timer and
-    ``alignment.inlier_sigmas``; ``rotation`` is the method's Sim(2) rotation mode.
+    ``alignment.inlier_sigmas`` and ``alignment.prior_scale``; ``rotation`` is the method's Sim(2) rotation mode.
 
     ``diag`` gets, in this order: ``references`` (``reference_ids``, default ``refs``), ``n_references``, then
     ``metric_status`` — ``"too few references"`` when there are fewer than ``min_references`` (no FF3D call),
@@ -150,8 +155,9 @@ def metric_observation(context: MethodContext, query_image: Any, query_K: NDArra
     if query_K is not None and map_K is not None:
         K = np.concatenate([np.asarray(query_K)[None], map_K[refs]])
     try:
+        conf = context.config["alignment"]
         al = observe(context.ff3d, [query_image, *ref_images], K, map_poses[refs], rotation=rotation,
-                     inlier_sigmas=context.config["alignment"]["inlier_sigmas"], timer=context.timer)
+                     inlier_sigmas=conf["inlier_sigmas"], prior_scale=conf["prior_scale"], timer=context.timer)
     except (FF3DFailure, DegenerateAlignment) as exc:
         diag["metric_status"] = f"{type(exc).__name__}: {exc}"
         return None

@@ -50,7 +50,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "alignment": {
         "rotation": "auto",            # auto (each method's own: ours positions = the paper; vpr-ff3d headings,
                                        # measured best on the validation world) | positions | headings | joint
-        "inlier_sigmas": 2.5,
+        "inlier_sigmas": 3.0,          # Sim(2) fit's gate k, in units of its scale (R&L's 1-D 2.5 carried to 2-D)
+        "prior_scale": 0.05,           # σ₀ [m]: a good reference's residual, per axis; gates fits of < 7 points
     },
     "allom": {
         "n_places": 0,                 # 0 = chosen by the Davies–Bouldin minimum over places_range
@@ -78,6 +79,8 @@ PLUGIN_SECTIONS = ("descriptor", "ff3d", "dataset", "method")
 NOTES: dict[str, str] = {
     "filter.sigma_g": "Table 1's value; it cancels exactly under eq:norm_liks's z-normalisation "
                       "(eq:met_lik is affine in d²), so it changes no result",
+    "alignment.prior_scale": "chosen on the validation world (dataset.seed=1): the median scale of its fits "
+                             "of >= 7 references; the fit of 2-6 references keeps its largest set within k·σ₀",
     "references.d_min": "a cosine distance in the descriptor's own scale",
     "references.d_max": "a cosine distance in the descriptor's own scale",
     "map.tau_diversity": "a cosine distance in the descriptor's own scale",
