@@ -45,7 +45,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "d_max": 0.50,
     },
     "appearance": {
-        "density": "distance1d",       # DESIGN §6: distance1d (ALLOM's form) | isotropic
+        "density": "distance1d",       # DESIGN §6: distance1d (ALLOM's form) | isotropic = D × distance1d + const:
+                                       # under eq:norm_liks they differ only in the frame-0 place set (τ_vpr)
     },
     "alignment": {
         "rotation": "auto",            # auto (each method's own: ours positions = the paper; vpr-ff3d headings,
@@ -81,6 +82,8 @@ NOTES: dict[str, str] = {
                       "(eq:met_lik is affine in d²), so it changes no result",
     "alignment.prior_scale": "chosen on the validation world (dataset.seed=1): the median scale of its fits "
                              "of >= 7 references; the fit of 2-6 references keeps its largest set within k·σ₀",
+    "appearance.density": "isotropic = D × distance1d + (D/2) log D: eq:norm_liks removes the difference, "
+                          "so the two differ only in the frame-0 place set (eq:init_vpr_regions' τ_vpr ratio)",
     "references.d_min": "a cosine distance in the descriptor's own scale",
     "references.d_max": "a cosine distance in the descriptor's own scale",
     "map.tau_diversity": "a cosine distance in the descriptor's own scale",
