@@ -54,6 +54,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "inlier_sigmas": 3.0,          # Sim(2) fit's gate k, in units of its scale (R&L's 1-D 2.5 carried to 2-D)
         "prior_scale": 0.05,           # σ₀ [m]: a good reference's residual, per axis; gates fits of < 7 points
     },
+    "evaluation": {
+        "starts": 1,                   # K start frames per query, spread evenly; 1 = the paper's protocol (frame 0)
+    },
     "allom": {
         "n_places": 0,                 # 0 = chosen by the Davies–Bouldin minimum over places_range
         "places_min": 10,              # the authors' K in every shipped example

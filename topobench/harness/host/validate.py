@@ -53,6 +53,7 @@ CORE_SPECS: dict[str, Spec] = {
     "alignment.rotation": Spec(str, choices=("auto", "positions", "headings", "joint")),
     "alignment.inlier_sigmas": Spec(float, 0.0, lo_open=True),
     "alignment.prior_scale": Spec(float, 0.0, lo_open=True),      # metres
+    "evaluation.starts": Spec(int, 1),               # start frames per query (harness.running.evaluation)
     "allom.n_places": Spec(int, 0),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]
     "allom.places_min": Spec(int, 2),                # Davies–Bouldin compares at least two places
     "allom.places_max": Spec(int, 2),

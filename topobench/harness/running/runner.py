@@ -20,8 +20,10 @@ import pandas as pd
 from topobench._version import __version__
 from topobench.geometry import se2
 from topobench.harness.errors import UserError
-from topobench.harness.host.config import config_hash, resolve
+from topobench.harness.host.config import DEFAULTS, config_hash, resolve
 from topobench.harness.host.registry import Registry, get_registry
+from topobench.harness.running.evaluation import evaluate
+from topobench.harness.running.evaluation import flat_diag as _flat_diag  # noqa: F401 - its old name
 from topobench.harness.running.inputs import dataset_digest, frame_key, frame_keys, image_hash  # noqa: F401 - re-exported
 from topobench.harness.running.timing import StageTimer
 from topobench.harness.specs import (
@@ -38,7 +40,6 @@ from topobench.harness.store.cache import Cache, key_of
 from topobench.harness.store.cached import CachedFF3D
 from topobench.harness.store.imagekeys import ImageKeys, LazyQueryFrame
 from topobench.harness.store.results import RunResult, find_existing, make_run, read_result, write_result
-from topobench.metrics import pose_errors, summarize
 
 __all__ = ["RunSpec", "execute_run", "planned_run", "map_dir_of", "compute_descriptors", "query_stream", "Progress",
            "bind_dataset", "bound_dataset", "plugin_objects", "inputs_changed"]
@@ -172,20 +173,6 @@ def _provenance(plugins: Mapping[str, Any], inputs: Mapping[str, Any] | None = N
             "host": socket.gethostname()}
 
 
-def _flat_diag(diag: Mapping[str, Any]) -> dict[str, Any]:
-    row: dict[str, Any] = {}
-    for k, v in diag.items():
-        if type(v) is list and (all(type(x) is int for x in v) or all(type(x) is float for x in v)):
-            row[k] = ";".join(map(str, v))   # what the general case gives for a flat list of ints or of floats
-        elif isinstance(v, (list, tuple, np.ndarray)):
-            row[k] = ";".join(str(x) for x in np.asarray(v).ravel().tolist())
-        elif isinstance(v, (bool, int, float, str, np.generic)) or v is None:
-            row[k] = v
-        else:
-            row[k] = str(v)
-    return row
-
-
 class Resolved:
     """The plugins and configuration of a run, instantiated once (a grid reuses it across seeds)."""
 
@@ -207,6 +194,8 @@ def _plan(spec: RunSpec, registry: Registry) -> tuple[Resolved, Any, dict[str, A
     sections = getattr(method, "config_sections", tuple(res.core))
     run_config = {"core": {s: res.core[s] for s in sections if s in res.core}, **{
         k: v for k, v in res.plugin_conf.items()}}
+    if res.core["evaluation"] != DEFAULTS["evaluation"]:   # not the paper's protocol: another run (not the map's key)
+        run_config["evaluation"] = dict(res.core["evaluation"])
     run = make_run(spec.method, spec.descriptor, spec.ff3d, spec.dataset, spec.query, spec.seed, run_config)
     return res, method, run_config, run
 
@@ -389,35 +378,16 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         map_dir = build()
         size, deployable = method.map_type.size_bytes(map_dir), method.map_type.load(map_dir)
 
-    gt = {f.index: f.pose for f in query.frames}
-    ts = {f.index: f.timestamp for f in query.frames}
-    rows: list[dict[str, Any]] = []
     image_keys.preload()   # the shards' reads happen here, once, not in the frames' decode and FF3D-cache stages
-    stream = _timed(query_stream(query, q_desc, dataset.query_stride, keys=image_keys), timer, "decode")
-    n_eval = (len(query) + dataset.query_stride - 1) // dataset.query_stride
-    it = method.localize(deployable, stream, context)
-    timer.new_frame()
-    for k, est in enumerate(it):
-        lat = timer.new_frame()
-        row = {"index": est.index, "timestamp": ts[est.index], "x": est.pose[0], "y": est.pose[1],
-               "yaw": est.pose[2], "gt_x": gt[est.index][0], "gt_y": gt[est.index][1], "gt_yaw": gt[est.index][2]}
-        row.update({f"latency_{s}_ms": 1e3 * v for s, v in lat.items()})
-        row.update(_flat_diag(est.diagnostics))
-        rows.append(row)
-        if progress:
-            progress(f"localize {spec.method} {spec.query}", k + 1, n_eval)
+    frames, metrics, n_localised = evaluate(
+        method, deployable, query, lambda sub, first: _timed(query_stream(sub, q_desc[first:], dataset.query_stride,
+                                                                          keys=image_keys), timer, "decode"),
+        context, timer, starts=int(res.core["evaluation"]["starts"]), stride=dataset.query_stride,
+        tolerances=dataset.tolerances, seed=spec.seed,
+        progress=(lambda k, n: progress(f"localize {spec.method} {spec.query}", k, n)) if progress else None)
     image_keys.flush()
     Cache.release(map_dir)  # a --no-cache build is not kept
-    frames = pd.DataFrame(rows)
-    if frames.empty:
-        raise UserError(f"method {spec.method!r} produced no estimates for {spec.query!r}")
-    e_p, e_th = pose_errors(frames[["x", "y", "yaw"]].to_numpy(), frames[["gt_x", "gt_y", "gt_yaw"]].to_numpy())
-    frames["e_p"], frames["e_theta_deg"] = e_p, e_th
-    frames["evaluated"] = True
-    frames.loc[0, "evaluated"] = False  # the first query frame initialises the filter (sec:experiments:datasets)
     r, delta = dataset.tolerances
-    ev = frames["evaluated"].to_numpy()
-    metrics: dict[str, Any] = summarize(e_p[ev], e_th[ev], r, delta)
     metrics["map_size_mib"] = size / 2**20
     metrics["tolerance_r"], metrics["tolerance_delta"] = r, delta
     for extra in getattr(method, "summary_keys", ()):
@@ -429,7 +399,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
               **{f"{k}_s": v for k, v in tot.items()}, "map_descriptors_s": map_descriptor_s,
               "ff3d_calls": ff3d_run.calls if ff3d_run else 0, "ff3d_cache_hits": ff3d_run.hits if ff3d_run else 0,
               "map_build_s": map_build_s, "total_s": time.perf_counter() - t_start,
-              "n_query_frames": len(rows)}
+              "n_query_frames": n_localised}
     plugins = {"descriptor": descriptor.fingerprint, "ff3d": ff3d.fingerprint if ff3d else None,
                "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]}}
     result = RunResult(run, metrics, timing, _provenance(plugins, inputs))

@@ -73,6 +73,7 @@ class VprFF3D(Method):
     map_type = ImageMap
     config_sections = ("references", "alignment")
     summary_keys = ("fallback",)
+    stateless = True   # one frame's estimate depends on that frame alone: K starts are scored from one pass
     default_conf: dict[str, Any] = {}
     #: ``alignment.rotation=auto``: the rotation from the references' heading offsets. Measured on the validation
     #: world (dataset.seed=1, every query): AUC 0.592 headings vs 0.458 joint vs 0.370 positions (README).
