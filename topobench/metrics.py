@@ -62,6 +62,8 @@ def summarize(e_p: ArrayLike, e_theta: ArrayLike, r: float, delta: float) -> dic
 def aggregate(runs: Iterable[Mapping[str, Any]], keys: Iterable[str] = SUMMARY_KEYS,
               group: Iterable[str] = ("method",)) -> dict[tuple[Any, ...], dict[str, Any]]:
     """The paper's aggregation: run → mean over seeds per query → equal-weight mean over a dataset's queries.
+    A run's metrics are already the equal-weight mean over its starts (``evaluation.starts``; one start is the
+    paper's protocol), so the whole chain is run → start → seed → query.
 
     ``runs`` are mappings with ``dataset``, ``query``, ``seed``, the ``group`` fields and the metric
     ``keys``. Returns ``{(*group values, dataset): {key: value, "n_runs", "n_queries", "seeds"}}`` plus,
