@@ -136,7 +136,7 @@ def test_a_config_change_invalidates_exactly_the_affected_runs(killed_grid):
     new = {p.name for p in out.iterdir() if not p.name.startswith(".")} - before
     assert len(new) == 1 and next(iter(new)).startswith("allom_")
     # and a key of the sections vpr-ff3d reads invalidates it (and its kamikaze twin), not allom
-    proc = run_bench(*args, "--set", "allom.weighting=exp", "--set", "alignment.inlier_sigmas=3.0", env=env)
+    proc = run_bench(*args, "--set", "allom.weighting=exp", "--set", "alignment.inlier_sigmas=2.5", env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "1 run(s) already finished" in proc.stderr
     newer = {p.name for p in out.iterdir() if not p.name.startswith(".")} - before - new
