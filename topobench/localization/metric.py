@@ -52,7 +52,7 @@ def _circmean(a: NDArray[np.float64]) -> float:
 
 
 def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rotation: str = "positions",
-                inlier_sigmas: float = 3.0, prior_scale: float = 0.05,
+                inlier_sigmas: float = 3.0, prior_scale: float = 0.034,
                 rng: np.random.Generator | None = None) -> Alignment:
     """Fit Sim(2) from the references' estimated planar poses ``est[1:]`` to their map poses and apply it to the
     query ``est[0]``.
@@ -97,7 +97,7 @@ def align_query(est: NDArray[np.float64], map_poses: NDArray[np.float64], *, rot
 
 def observe(ff3d, images: list, intrinsics: NDArray[np.float64] | None,
             ref_map_poses: NDArray[np.float64], *, rotation: str, inlier_sigmas: float, timer,
-            prior_scale: float = 0.05) -> Alignment:
+            prior_scale: float = 0.034) -> Alignment:
     """The metric observation of one step: the FF3D call on query + references (``eq:metric_model_call``),
     planar projection and robust Sim(2) alignment to the references' map poses. Raises ``FF3DFailure`` or
     :class:`DegenerateAlignment` when there is none. ``timer`` times the stages ``ff3d`` and ``alignment``.

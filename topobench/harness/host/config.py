@@ -52,7 +52,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "rotation": "auto",            # auto (each method's own: ours positions = the paper; vpr-ff3d headings,
                                        # measured best on the validation world) | positions | headings | joint
         "inlier_sigmas": 3.0,          # Sim(2) fit's gate k, in units of its scale (R&L's 1-D 2.5 carried to 2-D)
-        "prior_scale": 0.05,           # σ₀ [m]: a good reference's residual, per axis; gates fits of < 7 points
+        "prior_scale": 0.034,          # σ₀ [m]: a good reference's residual, per axis; gates fits of < 7 points
     },
     "evaluation": {
         "starts": 1,                   # K start frames per query, spread evenly; 1 = the paper's protocol (frame 0)
@@ -83,8 +83,9 @@ PLUGIN_SECTIONS = ("descriptor", "ff3d", "dataset", "method")
 NOTES: dict[str, str] = {
     "filter.sigma_g": "Table 1's value; it cancels exactly under eq:norm_liks's z-normalisation "
                       "(eq:met_lik is affine in d²), so it changes no result",
-    "alignment.prior_scale": "chosen on the validation world (dataset.seed=1): the median scale of its fits "
-                             "of >= 7 references; the fit of 2-6 references keeps its largest set within k·σ₀",
+    "alignment.prior_scale": "chosen on the validation world (dataset.seed=1, vpr-ff3d): the P90 of the per-fit "
+                             "scales of its 340 LMedS fits of >= 7 inliers (median 0.006 m); fits of 2-6 "
+                             "references keep their largest set within k·σ₀, larger ones floor their scale at σ₀",
     "appearance.density": "isotropic = D × distance1d + (D/2) log D: eq:norm_liks removes the difference, "
                           "so the two differ only in the frame-0 place set (eq:init_vpr_regions' τ_vpr ratio)",
     "references.d_min": "a cosine distance in the descriptor's own scale",
