@@ -303,7 +303,7 @@ def render(table: pd.DataFrame, fmt: str = "markdown", by: Sequence[str] = ("met
         notes.append("note: some latencies include FF3D outputs served from the cache (rerun with --no-cache "
                      "to time the model)")
     if any(c.endswith("_lo") for c in table.columns):
-        notes.append("intervals: bootstrap over seeds and frames (the paper reports none)")
+        notes.append("intervals: bootstrap over seeds, starts and frames (the paper reports none)")
     if notes:
         sep = "<br>\n" if fmt == "html" else "\n"
         text += "\n\n" + sep.join(notes)
