@@ -25,7 +25,7 @@ def add_parser(sub: Subparsers) -> None:
     lb.add_argument("--latency", action="store_true", help="add online latency per frame (total and FF3D) and "
                     "the share of frames whose metric observation failed (FF3D or alignment) columns")
     lb.add_argument("--ci", type=float, metavar="LEVEL", help="bootstrap confidence intervals at LEVEL percent "
-                    "over seeds and frames (e.g. 95; the paper reports none)")
+                    "over seeds, starts and frames (e.g. 95; the paper reports none)")
     lb.set_defaults(func=cmd_leaderboard)
 
 
