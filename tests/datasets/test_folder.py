@@ -130,10 +130,8 @@ def test_synthetic_round_trip_gives_the_same_run(synthetic_export, tmp_path):
 @pytest.mark.parametrize("fmt", ["cold", "4seasons", "robotcar"])
 def test_fixture_round_trips_give_the_same_runs(tmp_path, fmt):
     """The COLD, 4Seasons and RobotCar format fixtures: ours and vpr-ff3d give the same results read natively
-    and read back from their export (RobotCar's through the decoded pixels, with its query stride). RobotCar
-    compares ours only: vpr-ff3d's map copies the image *files* (ImageMap.save) and decodes them plainly, so
-    its native RobotCar map holds the raw Bayer PNGs (another size, and not the demosaiced pixels its
-    descriptors saw), while the export holds the decoded ones."""
+    and read back from their export (RobotCar's through the decoded pixels, with its query stride). vpr-ff3d's
+    native RobotCar map holds the demosaiced pixels as PNGs (ImageMap), as the export does."""
     root = tmp_path / "data"
     root.mkdir()
     if fmt == "cold":
@@ -152,7 +150,7 @@ def test_fixture_round_trips_give_the_same_runs(tmp_path, fmt):
         native = {"dataset": "robotcar", "data_root": str(root), "sets": sets}
     flags = [x for s in sets for x in ("--set", s)]
     out = _export(tmp_path, "--dataset", native["dataset"], "--data-root", root, *flags)
-    assert_same_runs(tmp_path, native, out, "ours" if fmt == "robotcar" else "vpr-ff3d,ours")
+    assert_same_runs(tmp_path, native, out, "vpr-ff3d,ours")
 
 
 # ------------------------------------------------------------------------------------------- the layout itself

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,20 +25,34 @@ __all__ = ["VprFF3D", "ImageMap", "retrieve", "unit_rows"]
 
 
 class ImageMap(DeployableMap):
-    """Every map image (original files, copied byte for byte), descriptors, poses and intrinsics."""
+    """Every map image, descriptors, poses and intrinsics. An image is its original file, copied byte for byte,
+    where the dataset's frames decode their files plainly; where they transform them (``Sequence.image_transform``,
+    e.g. RobotCar's Bayer demosaicing), the frame's pixels as a lossless PNG, so that the map holds what the
+    queries are compared with (``loaders[i]``: the frame's ``load_image``, or None for a plain copy)."""
 
     def __init__(self, poses: np.ndarray, desc: np.ndarray, K: np.ndarray | None, files: list[Path],
-                 directory: Path | None = None) -> None:
+                 directory: Path | None = None, loaders: list[Callable[[], np.ndarray] | None] | None = None
+                 ) -> None:
         self.poses, self.desc, self.K, self.files = poses, desc, K, files
         self._dir = directory
+        self.loaders = loaders if loaders is not None else [None] * len(files)
 
     def save(self, directory: Path) -> None:
+        import cv2
+
         directory = Path(directory)
         (directory / "images").mkdir(parents=True, exist_ok=True)
         names = []
-        for i, f in enumerate(self.files):
-            name = f"{i:06d}{Path(f).suffix}"
-            shutil.copyfile(f, directory / "images" / name)
+        for i, (f, load) in enumerate(zip(self.files, self.loaders, strict=True)):
+            if load is None:
+                name = f"{i:06d}{Path(f).suffix}"
+                shutil.copyfile(f, directory / "images" / name)
+            else:
+                name = f"{i:06d}.png"
+                ok, buf = cv2.imencode(".png", cv2.cvtColor(load(), cv2.COLOR_RGB2BGR))
+                if not ok:
+                    raise ValueError(f"PNG encoding of map image {f} failed")
+                (directory / "images" / name).write_bytes(buf.tobytes())
             names.append(name)
         arrays = {"poses": self.poses, "desc": self.desc}
         if self.K is not None:
@@ -54,7 +68,8 @@ class ImageMap(DeployableMap):
         return cls(a["poses"], a["desc"], a.get("K"), [directory / "images" / n for n in names], directory)
 
     def image(self, i: int) -> np.ndarray:
-        return decode_image(self.files[i])
+        load = self.loaders[i]
+        return decode_image(self.files[i]) if load is None else load()
 
     def lazy_image(self, i: int) -> LazyImage:
         """Map image ``i`` decoded on first use, named by its file's sha256 (memoised per map)."""
@@ -88,8 +103,9 @@ class VprFF3D(Method):
         frames = [f for s in map_sequences for f in s.frames]
         Ks = [s.intrinsics for s in map_sequences for _ in s.frames]
         K = np.array(Ks) if all(k is not None for k in Ks) else None
+        loaders = [f.load_image if s.image_transform else None for s in map_sequences for f in s.frames]
         return ImageMap(np.array([f.pose for f in frames]), np.asarray(map_descriptors, np.float32), K,
-                        [f.image_path for f in frames])
+                        [f.image_path for f in frames], loaders=loaders)
 
     def localize(self, deployable_map: DeployableMap, query_stream: Iterable[QueryFrame],
                  context: MethodContext) -> Iterator[Estimate]:
