@@ -18,7 +18,7 @@ def test_table_fits_an_80_column_pipe_and_a_wide_terminal():
     assert narrow.returncode == 0, narrow.stderr
     lines = _table_lines(narrow.stdout)
     assert max(len(ln) for ln in lines) <= 80
-    assert lines[0].split() == ["kind", "name", "status", "description"]
+    assert lines[0].split() == ["kind", "name", "status", "package", "description"]
     rows = [ln for ln in lines[2:] if not ln.startswith("broken plugin")]
     assert len(rows) > 40                                  # every registered plugin has its row
     for ln in rows:

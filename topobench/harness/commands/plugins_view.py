@@ -2,7 +2,9 @@
 full detail, or JSON for scripts.
 
 The table has one row per plugin: kind, name, a short status (``ready``, ``needs weights``, ``needs package``,
-``needs data``) and a one-line description cut to the width; what is missing and where it is looked for is
+``needs data``), the package that provides it and a one-line description cut to the width; a registration
+refused because its name was taken by another package has a row of its own with status ``refused``; what is
+missing and where it is looked for is
 in ``bench plugins NAME`` (and in ``--format json``'s ``detail``).
 """
 
@@ -40,12 +42,21 @@ def table_width(columns: int | None = None) -> int:
 
 
 def plugin_rows(registry: Registry, kind: str | None = None) -> list[dict[str, Any]]:
-    """One dict per plugin (``kind`` filters): kind, name, package, version, status, detail, description."""
+    """One dict per plugin (``kind`` filters): kind, name, package, version, status, detail, description; then
+    one per refused registration (status ``refused``, ``detail`` naming the package that holds the name)."""
     rows = []
     for e in registry.entries(kind):
         full = e.status_text()
+        desc = e.description + (f" (replaces {e.replaces}'s)" if e.replaces else "")
         rows.append({"kind": e.kind, "name": e.name, "package": e.package, "version": e.version,
-                     "status": short_status(full), "detail": full, "description": e.description})
+                     "status": short_status(full), "detail": full, "description": desc})
+    for k, name, new, held in getattr(registry, "refused", ()):
+        if kind is None or k == kind:
+            package, _, version = new.partition(" ")
+            rows.append({"kind": k, "name": name, "package": package, "version": version, "status": "refused",
+                         "detail": f"refused: the name is registered by {held}",
+                         "description": f"refused: the name is registered by {held}; TOPOBENCH_ALLOW_OVERRIDE="
+                                        f"{name} lets {package} replace it"})
     return rows
 
 
@@ -55,21 +66,21 @@ def _cut(text: str, width: int) -> str:
 
 
 def render_table(rows: Iterable[Mapping[str, Any]], width: int) -> str:
-    """Fixed columns (kind, name, status) and the description cut to what is left of ``width``; a third-party
-    plugin's description starts with its package and version."""
+    """Fixed columns (kind, name, status, package) and the description cut to what is left of ``width``; a
+    third-party plugin's description starts with its package and version."""
     rows = list(rows)
-    heads = ("kind", "name", "status")
+    heads = ("kind", "name", "status", "package")
     w = {h: max([len(h)] + [len(str(r[h])) for r in rows]) for h in heads}
     desc_w = max(width - sum(w.values()) - 2 * len(heads), 10)
 
     def line(cells: list[str]) -> str:
-        return "  ".join(c.ljust(w[h]) for h, c in zip(heads, cells[:3], strict=True)) + "  " + cells[3]
+        return "  ".join(c.ljust(w[h]) for h, c in zip(heads, cells[:4], strict=True)) + "  " + cells[4]
 
-    out = [line(["kind", "name", "status", "description"]).rstrip(),
+    out = [line(["kind", "name", "status", "package", "description"]).rstrip(),
            line(["-" * w[h] for h in heads] + ["-" * desc_w])]
     for r in rows:
         desc = r["description"] if r["package"] == _OWN else f"({r['package']} {r['version']}) {r['description']}"
-        out.append(line([r["kind"], r["name"], r["status"], _cut(desc, desc_w)]).rstrip())
+        out.append(line([r["kind"], r["name"], r["status"], r["package"], _cut(desc, desc_w)]).rstrip())
     return "\n".join(out)
 
 

@@ -3,6 +3,11 @@
 Every plugin — the built-ins included — registers through the ``topobench_register`` hook. Third-party
 packages are discovered through the entry-point group ``topobench``. A broken third-party plugin is
 reported by ``bench plugins`` and skipped with a warning; ``TOPOBENCH_STRICT_PLUGINS=1`` makes it fatal.
+
+A name is never taken over silently: a second package registering a name that is already registered (a
+third-party ``effnet-gem``) is refused with a warning naming both packages, and ``bench plugins`` lists it as
+refused, unless the user lets it replace the first with ``TOPOBENCH_ALLOW_OVERRIDE=name1,name2`` (or
+``kind:name``). Registration is transactional per plugin: a hook that raises halfway registers nothing.
 """
 
 from __future__ import annotations
@@ -24,10 +29,12 @@ from topobench.harness.host import hookspecs
 if TYPE_CHECKING:   # annotations only: the registry stores the specs a plugin hands it
     from topobench.plugins.weights import WeightSpec
 
-__all__ = ["KINDS", "Entry", "Registry", "get_registry", "PluginLoadWarning", "ENTRY_POINT_GROUP"]
+__all__ = ["KINDS", "Entry", "Registry", "get_registry", "PluginLoadWarning", "ENTRY_POINT_GROUP", "OVERRIDE_ENV"]
 
 KINDS = ("descriptor", "ff3d", "method", "dataset")
 ENTRY_POINT_GROUP = "topobench"
+#: names (or ``kind:name``) whose registration by a second package may replace the first, comma-separated
+OVERRIDE_ENV = "TOPOBENCH_ALLOW_OVERRIDE"
 
 
 class PluginLoadWarning(UserWarning):
@@ -50,6 +57,8 @@ class Entry:
     status: Callable[[dict[str, Any]], str] | None = None
     description: str = ""
     weights: tuple[WeightSpec, ...] = ()
+    #: ``"package version"`` of the entry this one replaced (allowed by :data:`OVERRIDE_ENV`), else ""
+    replaces: str = ""
 
     def load(self) -> Callable[..., Any]:
         """Resolve a ``"module:attr"`` placeholder to the factory (imports happen here, not at registration)."""
@@ -96,6 +105,8 @@ class Registry:
     def __init__(self) -> None:
         self._entries: dict[str, dict[str, Entry]] = {k: {} for k in KINDS}
         self.broken: list[tuple[str, str]] = []
+        #: refused registrations: (kind, name, "package version" refused, "package version" holding the name)
+        self.refused: list[tuple[str, str, str, str]] = []
         self._package = ("topobench", _own_version())
         #: the plugin manager and its plugins as ``(name, module, (package, version))``, in registration order
         self._pm: pluggy.PluginManager | None = None
@@ -112,8 +123,21 @@ class Registry:
             if not isinstance(getattr(spec, "filename", None), str) or not callable(getattr(spec, "locations", None)):
                 raise ValueError(f"{kind} {name}: weights must be WeightSpec objects "
                                  f"(topobench.plugins.weights), not {type(spec).__name__}")
+        old = self._entries[kind].get(name)
+        replaces = ""
+        if old is not None and old.package != self._package[0]:
+            held, new = f"{old.package} {old.version}", f"{self._package[0]} {self._package[1]}"
+            if not _override_allowed(kind, name):
+                self.refused.append((kind, name, new, held))
+                msg = (f"{kind} {name!r} of {new} refused: the name is registered by {held} (set {OVERRIDE_ENV}="
+                       f"{name} to let {self._package[0]} replace it)")
+                if _strict():
+                    raise UserError(msg)
+                warnings.warn(f"topobench plugin {msg}", PluginLoadWarning, stacklevel=3)
+                return
+            replaces = held
         self._entries[kind][name] = Entry(kind, name, factory, dict(conf or {}), self._package[0],
-                                          self._package[1], status, description, specs)
+                                          self._package[1], status, description, specs, replaces)
 
     def add_descriptor(self, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None = None,
                        *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "",
@@ -200,6 +224,12 @@ def _dist_of(ep: md.EntryPoint) -> tuple[str, str]:
     return dist.metadata["Name"] or "?", dist.version or "?"
 
 
+def _override_allowed(kind: str, name: str) -> bool:
+    """Whether :data:`OVERRIDE_ENV` lets a second package replace ``name`` (given as ``name`` or ``kind:name``)."""
+    allowed = {t.strip() for t in os.environ.get(OVERRIDE_ENV, "").split(",") if t.strip()}
+    return name in allowed or f"{kind}:{name}" in allowed
+
+
 def _strict() -> bool:
     return os.environ.get("TOPOBENCH_STRICT_PLUGINS", "").strip().lower() in {"1", "true", "yes"}
 
@@ -230,11 +260,14 @@ def build_registry(*, entry_points: bool = True) -> Registry:
         registry._package = pkg
         caller = pm.subset_hook_caller("topobench_register", remove_plugins=[p for p in pm.get_plugins()
                                                                               if p is not plugin])
+        saved = ({k: dict(v) for k, v in registry._entries.items()}, len(registry.refused))
         try:
             caller(registry=registry)
         except Exception as exc:  # noqa: BLE001
             if plugin is builtin:
                 raise
+            # transactional: a hook that raised halfway leaves none of its names registered
+            registry._entries, registry.refused[saved[1]:] = saved[0], []
             _report_broken(registry, f"{name} ({pkg[0]} {pkg[1]})", exc)
             continue
         registry._plugins.append((name, plugin, pkg))
