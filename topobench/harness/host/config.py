@@ -63,6 +63,11 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "pca_max_dim": 128,
         "window": 2.0,
     },
+    "timeout": {                       # seconds per plugin call (0 = no limit); not part of a run's id
+        "descriptor": 600.0,           # one describe() batch
+        "ff3d": 600.0,                 # one infer() call
+        "method": 600.0,               # a method's step to its next estimate (its FF3D calls included)
+    },
 }
 
 CHOICES: dict[str, tuple[str, ...]] = {

@@ -61,6 +61,9 @@ CORE_SPECS: dict[str, Spec] = {
     "allom.em_tol": Spec(float, 0.0),
     "allom.pca_max_dim": Spec(int, 1),
     "allom.window": Spec(float, 0.0, lo_open=True),
+    "timeout.descriptor": Spec(float, 0.0, 86400.0),   # seconds per call, 0 = no limit
+    "timeout.ff3d": Spec(float, 0.0, 86400.0),
+    "timeout.method": Spec(float, 0.0, 86400.0),
 }
 
 #: Constraints between keys: (left key, operator, right key). alg:reference_selection needs a non-empty

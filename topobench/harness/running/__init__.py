@@ -1,5 +1,6 @@
-"""Running grids: the runner (one run), its inputs check, plan, scheduler and Ray executor (many runs), process
-lifecycle, progress and stage timing, and ``run_grid`` (``bench run`` as a call).
+"""Running grids: the runner (one run), its inputs check, the plugin boundary (contract checks and call timeouts),
+plan, scheduler and Ray executor (many runs), process lifecycle, progress and stage timing, and ``run_grid``
+(``bench run`` as a call).
 
 May import: ``specs``/``errors``, ``host``, ``store``, ``_version``, ``metrics``, ``geometry``, ``localization`` and
 ``leaderboard`` (the table it prints).

@@ -296,12 +296,21 @@ def _execute(opts: GridOptions, variants: Sequence[Mapping[str, str]], with_tabl
         _, todo = finished_runs(specs, out, opts.rerun, progress.line, store=cache, objects=objects)
         finished = set(range(len(specs))) - set(todo)
         progress.grid_start(len(specs))
+    from topobench.harness.running.boundary import PluginTimeout
+
     for i, spec in enumerate(sequential, 1):
         progress.line(f"[{i}/{len(specs)}] {spec.label()}")
         try:
             resumed = i - 1 in finished
-            result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=opts.rerun,
-                                 progress=progress, objects=objects)
+            for attempt in range(opts.retries + 1):   # a plugin call past its timeout is retried like a crash
+                try:
+                    result = execute_run(spec, out_dir=out, cache=cache, registry=registry, rerun=opts.rerun,
+                                         progress=progress, objects=objects)
+                    break
+                except PluginTimeout as exc:
+                    if attempt == opts.retries:
+                        raise
+                    progress.line(f"  retrying {spec.label()}: {type(exc).__name__}: {exc}")
         except Exception as exc:  # noqa: BLE001 - one run's failure never stops the grid
             if opts.debug:
                 traceback.print_exc()

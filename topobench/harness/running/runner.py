@@ -22,6 +22,7 @@ from topobench.geometry import se2
 from topobench.harness.errors import UserError
 from topobench.harness.host.config import config_hash, resolve
 from topobench.harness.host.registry import Registry, get_registry
+from topobench.harness.running import boundary
 from topobench.harness.running.inputs import dataset_digest, frame_key, frame_keys, image_hash  # noqa: F401 - re-exported
 from topobench.harness.running.timing import StageTimer
 from topobench.harness.specs import (
@@ -78,7 +79,7 @@ def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, 
         out = np.zeros((len(seq.frames), descriptor.dim), np.float32)
         for i in range(0, len(seq.frames), batch):
             imgs = [f.load_image() for f in seq.frames[i:i + batch]]
-            out[i:i + len(imgs)] = descriptor.describe(imgs)
+            out[i:i + len(imgs)] = boundary.described(descriptor, imgs)   # bounded in time, checked
             if progress:
                 progress(f"descriptors {descriptor.name} {seq.name}", min(i + batch, len(seq.frames)),
                          len(seq.frames))
@@ -198,13 +199,14 @@ class Resolved:
             self.entries["ff3d"] = reg.get("ff3d", spec.ff3d)
         confs = {k: e.default_conf() for k, e in self.entries.items()}
         self.core, self.overrides = resolve(spec.sets, confs)
+        boundary.configure(self.core.get("timeout"))   # this process's per-call limits of plugin calls
         self.plugin_conf = {k: {**confs[k], **self.overrides[k]} for k in confs}
 
 
 def _plan(spec: RunSpec, registry: Registry) -> tuple[Resolved, Any, dict[str, Any], dict[str, Any]]:
     res = Resolved(spec, registry)
     method = res.entries["method"].create(**res.overrides["method"])
-    sections = getattr(method, "config_sections", tuple(res.core))
+    sections = getattr(method, "config_sections", tuple(s for s in res.core if s != "timeout"))  # not a result's
     run_config = {"core": {s: res.core[s] for s in sections if s in res.core}, **{
         k: v for k, v in res.plugin_conf.items()}}
     run = make_run(spec.method, spec.descriptor, spec.ff3d, spec.dataset, spec.query, spec.seed, run_config)
@@ -268,7 +270,7 @@ def plugin_objects(spec: RunSpec, res: Resolved, cache: Cache, progress: Progres
     if spec.ff3d is not None:
         fkey = ("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))
         if fkey not in objects:
-            objects[fkey] = res.entries["ff3d"].create(**res.overrides["ff3d"])
+            objects[fkey] = boundary.checked_ff3d(res.entries["ff3d"].create(**res.overrides["ff3d"]), spec.ff3d)
         ff3d = objects[fkey]
     return objects[dkey], objects[desc_key], ff3d
 
@@ -352,6 +354,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     map_descriptor_s = time.perf_counter() - t0
     with timer("descriptor"):
         q_desc = compute_descriptors(descriptor, query, cache, progress=progress) if not map_only else None
+    boundary.check_descriptor_dims(descriptor, map_desc, q_desc)
 
     rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
     image_keys = ImageKeys(cache)
@@ -395,7 +398,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     image_keys.preload()   # the shards' reads happen here, once, not in the frames' decode and FF3D-cache stages
     stream = _timed(query_stream(query, q_desc, dataset.query_stride, keys=image_keys), timer, "decode")
     n_eval = (len(query) + dataset.query_stride - 1) // dataset.query_stride
-    it = method.localize(deployable, stream, context)
+    it = boundary.checked_estimates(method.localize(deployable, stream, context), spec.method,
+                                    [f.index for f in query.frames[::dataset.query_stride]])
     timer.new_frame()
     for k, est in enumerate(it):
         lat = timer.new_frame()

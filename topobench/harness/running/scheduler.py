@@ -143,7 +143,10 @@ def _child(spec: RunSpec, out_dir: str, cache_kw: dict[str, Any], rerun: bool, l
         status = {"ok": True, "path": str(r.path)}
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
         traceback.print_exc()
-        status = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+        from topobench.harness.running.boundary import PluginTimeout
+
+        # a plugin call past its timeout is retried like a crash (--retries); a raised error is not
+        status = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "crash": isinstance(exc, PluginTimeout)}
     Path(log + ".json").write_text(json.dumps(status))
 
 
