@@ -25,10 +25,10 @@ BAD_SETS = [
     (["filter.alpha=inf"], "filter.alpha=inf", "finite"),
     (["references.d_min=0.6", "references.d_max=0.1"], "references.d_min < references.d_max", "0.6"),
     (["allom.places_min=30", "allom.places_max=10"], "allom.places_min <= allom.places_max", "30"),
-    (["allom.n_particles=0"], "allom.n_particles=0", "≥ 1"),
-    (["allom.n_particles=-5"], "allom.n_particles=-5", "≥ 1"),
-    (["filter.n_particles=-5"], "filter.n_particles=-5", "≥ 1"),
-    (["references.k=0"], "references.k=0", "≥ 1"),
+    (["allom.n_particles=0"], "allom.n_particles=0", "in [1, 1e+06]"),
+    (["allom.n_particles=-5"], "allom.n_particles=-5", "in [1, 1e+06]"),
+    (["filter.n_particles=-5"], "filter.n_particles=-5", "in [1, 1e+06]"),
+    (["references.k=0"], "references.k=0", "in [1, 256]"),
     (["allom.window=nan"], "allom.window=nan", "finite"),
     (["filter.tau_vpr=0"], "filter.tau_vpr=0", "(0, 1]"),
     (["map.jpeg_quality=101"], "map.jpeg_quality=101", "[1, 100]"),
@@ -96,7 +96,7 @@ def test_show_config_shows_the_declared_ranges(bench):
     proc = bench("run", "--show-config", *SMALL)
     assert proc.returncode == 0
     lines = dict(ln.split(" = ", 1) for ln in proc.stdout.splitlines() if " = " in ln)
-    assert "[0, 1]" in lines["filter.alpha"] and "an integer ≥ 1" in lines["filter.n_particles"]
+    assert "[0, 1]" in lines["filter.alpha"] and "an integer in [1, 1e+06]" in lines["filter.n_particles"]
     assert "references.d_min < references.d_max" in lines["references.d_max"]
     assert "[16, 8192]" in lines["dataset.width"]
 

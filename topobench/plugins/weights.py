@@ -11,6 +11,7 @@ prefix) and the state dict loads **strictly**: a mismatch names the missing and 
 from __future__ import annotations
 
 import os
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,7 @@ from topobench.harness.errors import UserError
 from topobench.hashing import file_sha256
 
 __all__ = ["WeightSpec", "weights_dir", "find_weights", "require_weights", "load_strict", "read_state", "sha256_of",
-           "weights_status", "fetch_weights"]
+           "weights_status", "fetch_weights", "regular_file"]
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,19 @@ def sha256_of(path: Path) -> str:
     """The file's sha256, read once per process while its stat signature stays the same
     (:func:`topobench.hashing.file_sha256` of its real path): a plugin's fingerprint (asked before any work, for
     the cache keys) and the strict load after it would otherwise each read a multi-GB checkpoint."""
-    return file_sha256(os.path.realpath(path))
+    return file_sha256(regular_file(path))
+
+
+def regular_file(path: str | os.PathLike[str]) -> str:
+    """``path``'s real path when it is a regular file; a :class:`UserError` before any read otherwise (a FIFO
+    would block the read forever, ``/dev/zero`` never ends, a directory is no file). Missing: ``FileNotFoundError``."""
+    real = os.path.realpath(path)
+    mode = os.stat(real).st_mode
+    if not stat.S_ISREG(mode):
+        what = ("a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+                else "a directory" if stat.S_ISDIR(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a file")
+        raise UserError(f"weights {path}: {what}, not a regular file; refused before reading it")
+    return real
 
 
 def weights_status(spec: WeightSpec, extra: Callable[[dict[str, Any]], list[tuple[WeightSpec, str]]] | None = None):
@@ -126,6 +139,7 @@ def read_state(path: Path) -> Any:
     import torch
 
     path = Path(path)
+    regular_file(path)
     try:
         if path.suffix == ".safetensors":
             try:

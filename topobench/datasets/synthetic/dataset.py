@@ -39,9 +39,9 @@ class SyntheticDataset(Dataset):
                                     "width": 320, "height": 240, "noisy_odometry": True, "root": None}
     #: declared ranges of the keys (checked before any work by :mod:`topobench.harness.host.validate`). Images
     #: narrower than 16 pixels leave the descriptors and the FF3D matcher nothing to work with.
-    conf_specs: dict[str, Spec] = {"kind": Spec(str, choices=tuple(_PROFILES)), "seed": Spec(int, 0),
+    conf_specs: dict[str, Spec] = {"kind": Spec(str, choices=tuple(_PROFILES)), "seed": Spec(int, 0, 10**9),
                                    "route_fraction": Spec(float, 0.0, 1.0, lo_open=True),
-                                   "map_traversals": Spec(int, 1), "width": Spec(int, 16, 8192),
+                                   "map_traversals": Spec(int, 1, 100), "width": Spec(int, 16, 8192),
                                    "height": Spec(int, 16, 8192)}
 
     def __init__(self, kind: str = "indoor", seed: int = 0, route_fraction: float = 1.0, map_traversals: int = 3,

@@ -28,39 +28,41 @@ def _p(lo_open: bool = False, hi_open: bool = False) -> Spec:
 
 
 #: Every core key of :data:`topobench.harness.host.config.DEFAULTS` with its type and range (paper
-#: ``tab:experimental_parameters``; the sweeps of ``sec:experiments`` lie inside them).
+#: ``tab:experimental_parameters``; the sweeps of ``sec:experiments`` lie inside them). Every size-like key has an
+#: upper bound too, far above any sweep, so that a slip (``filter.n_particles=10**9``: 22 GiB; ``2**63``) is one
+#: line before any work instead of an allocation, an OverflowError or hours of EM.
 CORE_SPECS: dict[str, Spec] = {
-    "map.min_cluster_size": Spec(int, 2),            # HDBSCAN needs clusters of at least two points
-    "map.min_samples": Spec(int, 1),
+    "map.min_cluster_size": Spec(int, 2, 100_000),            # HDBSCAN needs clusters of at least two points
+    "map.min_samples": Spec(int, 1, 100_000),
     "map.tau_diversity": Spec(float, 0.0, 2.0),      # a cosine distance
-    "map.min_representatives": Spec(int, 1),
+    "map.min_representatives": Spec(int, 1, 100_000),
     "map.jpeg_quality": Spec(int, 1, 100),
-    "filter.n_particles": Spec(int, 1),
+    "filter.n_particles": Spec(int, 1, 1_000_000),     # 10**6 particles: ~70 MiB of state
     "filter.beta": _p(),
     "filter.alpha": _p(),                            # eq:fused_log_lik: 0 and 1 are the two pure terms
-    "filter.sigma_g": Spec(float, 0.0, lo_open=True),
+    "filter.sigma_g": Spec(float, 0.0, 1e6, lo_open=True),
     "filter.tau_cl": _p(),
     "filter.tau_vpr": _p(lo_open=True),              # eq:init_vpr_regions takes its logarithm
     "filter.resample_fraction": _p(),
-    "filter.init_noise_factor": Spec(float, 0.0),
-    "filter.pose_regularizer": Spec(float, 0.0),
-    "filter.mode_cell": Spec(float, 0.0, lo_open=True),
+    "filter.init_noise_factor": Spec(float, 0.0, 1e6),
+    "filter.pose_regularizer": Spec(float, 0.0, 1e6),
+    "filter.mode_cell": Spec(float, 0.0, 1e6, lo_open=True),
     "filter.mode": Spec(str, choices=("place", "global")),
-    "references.k": Spec(int, 1),
+    "references.k": Spec(int, 1, 256),                # K + 1 images per FF3D call
     "references.d_min": Spec(float, 0.0, 2.0),       # cosine distances
     "references.d_max": Spec(float, 0.0, 2.0, lo_open=True),
     "appearance.density": Spec(str, choices=("distance1d", "isotropic")),
     "alignment.rotation": Spec(str, choices=("auto", "positions", "headings", "joint")),
-    "alignment.inlier_sigmas": Spec(float, 0.0, lo_open=True),
-    "allom.n_places": Spec(int, 0),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]
-    "allom.places_min": Spec(int, 2),                # Davies–Bouldin compares at least two places
-    "allom.places_max": Spec(int, 2),
-    "allom.n_particles": Spec(int, 1),
+    "alignment.inlier_sigmas": Spec(float, 0.0, 1e6, lo_open=True),
+    "allom.n_places": Spec(int, 0, 1000),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]
+    "allom.places_min": Spec(int, 2, 200),                # Davies–Bouldin compares at least two places
+    "allom.places_max": Spec(int, 2, 200),          # one K-Means per K in the range
+    "allom.n_particles": Spec(int, 1, 1_000_000),
     "allom.weighting": Spec(str, choices=("exp", "fidelity")),
-    "allom.em_max_iter": Spec(int, 1),
-    "allom.em_tol": Spec(float, 0.0),
-    "allom.pca_max_dim": Spec(int, 1),
-    "allom.window": Spec(float, 0.0, lo_open=True),
+    "allom.em_max_iter": Spec(int, 1, 10_000),
+    "allom.em_tol": Spec(float, 0.0, 1e12),
+    "allom.pca_max_dim": Spec(int, 1, 8192),
+    "allom.window": Spec(float, 0.0, 1e4, lo_open=True),
     "timeout.descriptor": Spec(float, 0.0, 86400.0),   # seconds per call, 0 = no limit
     "timeout.ff3d": Spec(float, 0.0, 86400.0),
     "timeout.method": Spec(float, 0.0, 86400.0),
@@ -112,6 +114,10 @@ def check_plugin_conf(section: str, name: str, cls: Any, conf: Mapping[str, Any]
     for key, spec in (getattr(cls, "conf_specs", None) or {}).items():
         if key in conf and conf[key] is not None and not spec.ok(conf[key]):
             raise UserError(f"--set {section}.{key}={conf[key]!r}: expected {spec.allowed()} (for {section} {name})")
+    for key, value in conf.items():   # an undeclared integer key still fits a 64-bit integer (no OverflowError)
+        if type(value) is int and not -2**63 <= value < 2**63:
+            raise UserError(f"--set {section}.{key}={value}: out of range (for {section} {name}); expected an integer "
+                            "within ±2^63")
 
 
 def parse_seeds(text: str) -> list[int]:
