@@ -78,10 +78,27 @@ class Entry:
         return base
 
     def create(self, **overrides: Any) -> Any:
-        """Instantiate with the preset's configuration and the user's overrides."""
+        """Instantiate with the preset's configuration and the user's overrides. A third-party plugin's object
+        carries :meth:`code_identity` (``_topobench_plugin``), which the caches key on beside its fingerprint."""
         conf = self.default_conf()
         conf.update(overrides)
-        return self.load()(**conf)
+        obj = self.load()(**conf)
+        if self.package != _OWN:
+            try:
+                obj._topobench_plugin = self.code_identity()
+            except (AttributeError, TypeError):   # __slots__ or a frozen object: keyed by its fingerprint alone
+                pass
+        return obj
+
+    def code_identity(self) -> dict[str, Any]:
+        """Which code this entry runs: its distribution's name and version; for a third-party plugin from an
+        editable or unversioned install also the sha256 of its top-level package's source (an edit is another
+        identity). The built-ins: topobench's name and version (their caches stay keyed by their fingerprints)."""
+        ident: dict[str, Any] = {"package": self.package, "version": self.version}
+        if self.package != _OWN and (self.version in _UNVERSIONED or _editable(self.package)):
+            ident["source_sha256"] = _source_sha256(self.factory if not isinstance(self.factory, str)
+                                                    else self.load())
+        return ident
 
     def status_text(self) -> str:
         """"ready", or what is missing (for example "needs weights: <file>"). An entry without its own probe
@@ -222,6 +239,47 @@ def _dist_of(ep: md.EntryPoint) -> tuple[str, str]:
     if dist is None:
         return ep.value.split(":")[0].split(".")[0], "?"
     return dist.metadata["Name"] or "?", dist.version or "?"
+
+
+_OWN = "topobench"
+_UNVERSIONED = {"", "?", "0", "0.0", "0.0.0", "unknown"}
+_SOURCE_MEMO: dict[str, str] = {}
+
+
+def _editable(package: str) -> bool:
+    """Whether ``package`` was installed in editable (develop) mode (PEP 660's ``direct_url.json``)."""
+    try:
+        text = md.distribution(package).read_text("direct_url.json")
+    except md.PackageNotFoundError:
+        return True   # no distribution to name a version: as unversioned
+    if not text:
+        return False
+    import json
+
+    try:
+        return bool(json.loads(text).get("dir_info", {}).get("editable"))
+    except (ValueError, AttributeError):
+        return False
+
+
+def _source_sha256(obj: Any) -> str:
+    """sha256 over the ``.py`` files of the top-level package that defines ``obj`` (names and contents, in
+    sorted order), once per process per package."""
+    import hashlib
+    import sys
+    from pathlib import Path
+
+    top = (getattr(obj, "__module__", None) or getattr(obj, "__name__", "") or "?").split(".")[0]
+    if top in _SOURCE_MEMO:
+        return _SOURCE_MEMO[top]
+    mod = sys.modules.get(top) or importlib.import_module(top)
+    root = Path(getattr(mod, "__file__", "") or ".")
+    files = sorted(root.parent.rglob("*.py")) if root.name == "__init__.py" else [root]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(str(f.relative_to(root.parent)).encode() + b"\0" + f.read_bytes() + b"\0")
+    _SOURCE_MEMO[top] = h.hexdigest()
+    return _SOURCE_MEMO[top]
 
 
 def _override_allowed(kind: str, name: str) -> bool:

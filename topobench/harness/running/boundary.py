@@ -38,8 +38,8 @@ import numpy as np
 from topobench.harness.specs import FF3DModel, FF3DOutput
 
 __all__ = ["PluginContractError", "PluginTimeout", "DEFAULT_TIMEOUTS", "configure", "deadline", "check_descriptors",
-           "check_descriptor_dims", "described", "CheckedFF3D", "checked_ff3d", "check_ff3d_output",
-           "checked_estimates"]
+           "check_descriptor_dims", "described", "code_fingerprint", "code_parts", "CheckedFF3D", "checked_ff3d",
+           "check_ff3d_output", "checked_estimates"]
 
 #: seconds per call of each plugin kind (a descriptor batch, an FF3D call, a method's step to its next estimate)
 DEFAULT_TIMEOUTS: dict[str, float] = {"descriptor": 600.0, "ff3d": 600.0, "method": 600.0}
@@ -107,6 +107,22 @@ def deadline(kind: str, plugin: str, call: str) -> Iterator[None]:
         _stack.pop()
         _arm()
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGALRM})
+
+
+def code_fingerprint(plugin: Any) -> dict[str, Any]:
+    """What the caches key a plugin on: its ``fingerprint``, and for a third-party plugin also the code it runs
+    (:meth:`~topobench.harness.host.registry.Entry.code_identity`: distribution, version, and for an editable or
+    unversioned install its source's sha256), so an edited plugin is not served its old outputs. A built-in's is
+    its fingerprint unchanged (editing topobench does not invalidate every cache)."""
+    fp = plugin.fingerprint
+    code = getattr(plugin, "_topobench_plugin", None)
+    return fp if code is None else {**dict(fp), "plugin_code": code}
+
+
+def code_parts(plugin: Any) -> list[dict[str, Any]]:
+    """A third-party plugin's code identity as extra key parts (``[]`` for a built-in: its keys stay as they were)."""
+    code = getattr(plugin, "_topobench_plugin", None)
+    return [] if code is None else [code]
 
 
 def _name(obj: Any) -> str:
@@ -215,7 +231,7 @@ class CheckedFF3D(FF3DModel):
 
     @property
     def fingerprint(self) -> dict[str, Any]:
-        return self.model.fingerprint
+        return code_fingerprint(self.model)
 
     def infer(self, images, intrinsics=None) -> FF3DOutput:
         with deadline("ff3d", self.label, "infer()"):

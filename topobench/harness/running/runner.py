@@ -73,7 +73,7 @@ def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, 
                         progress: Progress | None = None) -> np.ndarray:
     """Descriptors of every frame of ``seq`` (rows in frame order), cached by descriptor fingerprint and
     the content of the images."""
-    key = key_of("descriptors", descriptor.fingerprint, frame_keys(seq))
+    key = key_of("descriptors", boundary.code_fingerprint(descriptor), frame_keys(seq))
 
     def compute() -> dict[str, np.ndarray]:
         out = np.zeros((len(seq.frames), descriptor.dim), np.float32)
@@ -93,7 +93,7 @@ def fit_descriptor(descriptor: Descriptor, map_seqs: list[Sequence], cache: Cach
     if not descriptor.needs_fit:
         return
     hashes = [k for s in map_seqs for k in frame_keys(s)]
-    key = key_of("descriptor-fit", descriptor.fingerprint, hashes, rng_seed)
+    key = key_of("descriptor-fit", boundary.code_fingerprint(descriptor), hashes, rng_seed)
     state = cache.get_arrays("descriptor_fit", key)
     if state is None:
         images = (f.load_image() for s in map_seqs for f in s.frames)
@@ -361,13 +361,14 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     ff3d_run = CachedFF3D(ff3d, cache, image_keys, timer) if ff3d is not None else None
     context = MethodContext(descriptor=descriptor, ff3d=ff3d_run, rng=rng, config=res.core, cache=cache, timer=timer,
                             dataset=dataset, map_intrinsics=dataset.intrinsics)
-    map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
+    map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"],
+                     boundary.code_fingerprint(descriptor),
                      ff3d.fingerprint if ff3d is not None else None, dataset.fingerprint,
                      [k for s in map_seqs for k in frame_keys(s)],
                      hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest(),
                      # poses, odometry, timestamps, intrinsics of the map sequences: a corrected pose file
                      # under the same images is another map (the image keys above do not see it)
-                     map_inputs)
+                     map_inputs, *boundary.code_parts(method))   # a third-party method's code: another map
     t0 = time.perf_counter()
 
     def build() -> Path:
@@ -435,7 +436,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
               "map_build_s": map_build_s, "total_s": time.perf_counter() - t_start,
               "n_query_frames": len(rows)}
     plugins = {"descriptor": descriptor.fingerprint, "ff3d": ff3d.fingerprint if ff3d else None,
-               "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]}}
+               "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]},
+               "packages": {k: e.code_identity() for k, e in res.entries.items()}}   # distribution, version
     result = RunResult(run, metrics, timing, _provenance(plugins, inputs))
     write_result(out_dir, result, frames)
     return result
