@@ -7,7 +7,8 @@ Each module of this package has ``add_parser(subparsers)``, which adds its comma
 prints what it returns. Plugins add their own commands through the ``topobench_add_commands`` hook.
 
 Exit codes: 0 success; 1 a run failed (or an internal error: one line, ``--debug`` for the traceback);
-2 a user error (one line ``bench: error: …``) or a refused file-system operation; 130 interrupted.
+2 a user error (one line ``bench: error: …``) or a refused file-system operation; 130 interrupted (Ctrl-C),
+143 ended by SIGTERM, 129 by SIGHUP (each one line, temporary directories removed, as for Ctrl-C).
 """
 
 from __future__ import annotations
@@ -77,14 +78,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"bench: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("bench: interrupted", file=sys.stderr)
-        return 130
+        from topobench.harness.running.lifecycle import exit_status
+
+        code, text = exit_status()
+        print(text, file=sys.stderr)
+        return code
     except BaseException as exc:  # noqa: BLE001 - one line for the user; --debug shows the traceback
-        from topobench.harness.running.lifecycle import interrupted
+        from topobench.harness.running.lifecycle import exit_status, interrupted
 
         if interrupted():  # a worker died of the same Ctrl-C (a broken pool): the interrupt is what happened
-            print("bench: interrupted", file=sys.stderr)
-            return 130
+            code, text = exit_status()
+            print(text, file=sys.stderr)
+            return code
         if isinstance(exc, SystemExit):
             raise
         if debug:

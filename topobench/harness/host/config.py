@@ -118,14 +118,34 @@ def parse_value(text: str, default: Any, key: str) -> Any:
         if isinstance(default, (list, tuple)):
             return [type(default[0])(x) if default else x for x in t.split(",")] if t else []
         if default is None:
-            try:
-                return json.loads(t)
-            except json.JSONDecodeError:
-                return t
+            return _untyped(t, text, key)
         return t
     except ValueError:
         kind = type(default).__name__
         raise UserError(f"--set {key}={text}: expected a value of type {kind}") from None
+
+
+#: plugin keys (their last part) that name a file or a folder: a string, never a JSON list, object or boolean
+PATH_KEYS = frozenset({"weights", "centers", "root", "data_root", "rtk_root", "sdk_root", "config"})
+
+
+def _untyped(t: str, text: str, key: str) -> Any:
+    """A key whose default is None: JSON, else the text; a path key (:data:`PATH_KEYS`, ``*_path|_dir|_file``)
+    takes a string (a number is its text) or ``null``."""
+    shown = text if len(text) <= 40 else text[:37] + "..."
+    name = key.rpartition(".")[2]
+    is_path = name in PATH_KEYS or name.endswith(("_path", "_dir", "_file", "_root"))
+    try:
+        value = json.loads(t)
+    except json.JSONDecodeError:
+        return t
+    except RecursionError:
+        raise UserError(f"--set {key}={shown}: nested too deeply to be a value") from None
+    if is_path and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return t
+    if is_path and value is not None and not isinstance(value, str):
+        raise UserError(f"--set {key}={shown}: expected a path (a string), not a JSON {type(value).__name__}")
+    return value
 
 
 def parse_sets(items: Iterable[str]) -> dict[str, str]:

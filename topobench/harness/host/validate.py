@@ -20,7 +20,7 @@ from topobench.harness.errors import UserError
 from topobench.harness.specs import Spec  # the declared ranges are data of the specs (plugins declare them)
 
 __all__ = ["Spec", "CORE_SPECS", "CROSS_CHECKS", "check_core", "check_value", "check_plugin_conf", "parse_seeds",
-           "require_names", "check_names", "writable_dir", "output_file", "describe"]
+           "require_names", "check_names", "writable_dir", "cache_writable", "output_file", "describe"]
 
 
 def _p(lo_open: bool = False, hi_open: bool = False) -> Spec:
@@ -161,6 +161,8 @@ def writable_dir(path: Path, flag: str) -> Path:
     and removed in it or, when it is missing, in the nearest existing folder above it (nothing is created).
     One line naming the flag and the path otherwise."""
     path = Path(path)
+    if path.is_symlink() and not path.exists():
+        raise UserError(f"{flag} {path}: a symbolic link to {os.readlink(path)}, which does not exist")
     if path.exists() and not path.is_dir():
         raise UserError(f"{flag} {path}: exists and is not a directory")
     # probe the directory, or the nearest existing folder above it: nothing is created before the work starts
@@ -177,6 +179,19 @@ def writable_dir(path: Path, flag: str) -> Path:
     except OSError as exc:
         raise UserError(f"{flag} {path}: not a writable directory ({exc.strerror or exc})") from None
     return path
+
+
+def cache_writable(root: Path, flag: str = "--cache-dir") -> None:
+    """Every folder the cache already has under ``root`` (its kinds and their shards) must be writable: a read-only
+    one is refused before any work (one line naming it), not met as a failed write halfway through a grid."""
+    root = Path(root)
+    if not root.is_dir():
+        return
+    for kind in sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink()):
+        for d in (kind, *sorted(p for p in kind.iterdir() if p.is_dir() and not p.is_symlink())):
+            if not os.access(d, os.W_OK | os.X_OK):
+                raise UserError(f"{flag} {root}: the cache folder {d} is read-only; make it writable, point "
+                                "--cache-dir elsewhere, or run with --no-cache")
 
 
 def output_file(path: Path, flag: str = "-o") -> Path:

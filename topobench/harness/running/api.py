@@ -178,7 +178,8 @@ def _validate(opts: GridOptions, registry: Registry, variants: Sequence[Mapping[
         if not opts.no_cache:
             from topobench.harness.store.cache import Cache
 
-            V.writable_dir(Cache(Path(opts.cache_dir) if opts.cache_dir else None).root, "--cache-dir")
+            V.cache_writable(V.writable_dir(Cache(Path(opts.cache_dir) if opts.cache_dir else None).root,
+                                            "--cache-dir"))
         for p in sweep_leftovers(Path(opts.out)):
             progress.line(f"removed a leftover of a killed process: {p}")
     return lists["method"], lists["descriptor"], lists["ff3d"], lists["dataset"], seeds, sets

@@ -6,6 +6,7 @@ the children, and what a killed process left behind is removed by the next start
   ``PR_SET_PDEATHSIG`` = SIGKILL on Linux (via ``prctl``), plus a thread polling the parent's pid where
   ``prctl`` is unavailable or the parent died before it took effect; SIGINT ends the child silently (the
   parent reports the interrupt once and stops the others).
+- SIGTERM and SIGHUP end ``bench`` as Ctrl-C does (:func:`exit_status`: exit 143 and 129, Ctrl-C 130).
 - :func:`sweep_leftovers` removes ``--no-cache`` map directories of dead processes, stale world staging
   directories and stale temporary result directories.
 """
@@ -22,12 +23,14 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["child_setup", "install", "interrupted", "sigint_blocked", "sweep_leftovers", "STALE_S"]
+__all__ = ["child_setup", "install", "interrupted", "exit_status", "sigint_blocked", "sweep_leftovers", "STALE_S"]
 
 #: a temporary directory untouched this long belongs to a process that died (longer than any write of one)
 STALE_S = 30 * 60
 _PR_SET_PDEATHSIG = 1
-_STATE = {"interrupted": False, "installed": False}
+_STATE: dict[str, object] = {"interrupted": False, "installed": False, "signal": None}
+#: signals that end ``bench`` like Ctrl-C: one line, temporary directories removed (:func:`exit_status`)
+_TERMINATING = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 def _quiet_exit(signum, frame) -> None:  # noqa: ANN001 - a signal handler
@@ -47,6 +50,8 @@ def child_setup(parent_pid: int | None = None, poll: float = 1.0) -> None:
     up ends it quietly now instead of as a traceback of its interpreter's start-up."""
     ppid = parent_pid if parent_pid is not None else os.getppid()
     signal.signal(signal.SIGINT, _quiet_exit)
+    for sig in _TERMINATING:   # a forked child must not inherit the parent's handler (pools end workers by SIGTERM)
+        signal.signal(sig, signal.SIG_DFL)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if sys.platform.startswith("linux"):
@@ -84,6 +89,7 @@ def _after_fork_in_child() -> None:
 
 def _on_sigint(signum, frame) -> None:  # noqa: ANN001 - a signal handler
     _STATE["interrupted"] = True
+    _STATE["signal"] = signum
     raise KeyboardInterrupt
 
 
@@ -95,6 +101,9 @@ def install() -> None:
     _STATE["installed"] = True
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _on_sigint)
+        for sig in _TERMINATING:   # SIGTERM and SIGHUP end bench as Ctrl-C does (not when ignored: nohup)
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                signal.signal(sig, _on_sigint)
     os.register_at_fork(after_in_child=_after_fork_in_child)
     previous = threading.excepthook
 
@@ -104,6 +113,15 @@ def install() -> None:
             previous(args)
 
     threading.excepthook = excepthook
+
+
+def exit_status() -> tuple[int, str]:
+    """The exit code and line of an interrupt: 130 for Ctrl-C, 128 + N for another signal N (SIGTERM 143,
+    SIGHUP 129), as a shell reports a process that signal ended."""
+    signum = int(_STATE.get("signal") or signal.SIGINT)
+    if signum == signal.SIGINT:
+        return 130, "bench: interrupted"
+    return 128 + signum, f"bench: interrupted ({signal.Signals(signum).name})"
 
 
 def interrupted() -> bool:
