@@ -3,6 +3,11 @@
 Every plugin — the built-ins included — registers through the ``topobench_register`` hook. Third-party
 packages are discovered through the entry-point group ``topobench``. A broken third-party plugin is
 reported by ``bench plugins`` and skipped with a warning; ``TOPOBENCH_STRICT_PLUGINS=1`` makes it fatal.
+
+A name is never taken over silently: a second package registering a name that is already registered (a
+third-party ``effnet-gem``) is refused with a warning naming both packages, and ``bench plugins`` lists it as
+refused, unless the user lets it replace the first with ``TOPOBENCH_ALLOW_OVERRIDE=name1,name2`` (or
+``kind:name``). Registration is transactional per plugin: a hook that raises halfway registers nothing.
 """
 
 from __future__ import annotations
@@ -24,10 +29,12 @@ from topobench.harness.host import hookspecs
 if TYPE_CHECKING:   # annotations only: the registry stores the specs a plugin hands it
     from topobench.plugins.weights import WeightSpec
 
-__all__ = ["KINDS", "Entry", "Registry", "get_registry", "PluginLoadWarning", "ENTRY_POINT_GROUP"]
+__all__ = ["KINDS", "Entry", "Registry", "get_registry", "PluginLoadWarning", "ENTRY_POINT_GROUP", "OVERRIDE_ENV"]
 
 KINDS = ("descriptor", "ff3d", "method", "dataset")
 ENTRY_POINT_GROUP = "topobench"
+#: names (or ``kind:name``) whose registration by a second package may replace the first, comma-separated
+OVERRIDE_ENV = "TOPOBENCH_ALLOW_OVERRIDE"
 
 
 class PluginLoadWarning(UserWarning):
@@ -50,6 +57,8 @@ class Entry:
     status: Callable[[dict[str, Any]], str] | None = None
     description: str = ""
     weights: tuple[WeightSpec, ...] = ()
+    #: ``"package version"`` of the entry this one replaced (allowed by :data:`OVERRIDE_ENV`), else ""
+    replaces: str = ""
 
     def load(self) -> Callable[..., Any]:
         """Resolve a ``"module:attr"`` placeholder to the factory (imports happen here, not at registration)."""
@@ -69,10 +78,27 @@ class Entry:
         return base
 
     def create(self, **overrides: Any) -> Any:
-        """Instantiate with the preset's configuration and the user's overrides."""
+        """Instantiate with the preset's configuration and the user's overrides. A third-party plugin's object
+        carries :meth:`code_identity` (``_topobench_plugin``), which the caches key on beside its fingerprint."""
         conf = self.default_conf()
         conf.update(overrides)
-        return self.load()(**conf)
+        obj = self.load()(**conf)
+        if self.package != _OWN:
+            try:
+                obj._topobench_plugin = self.code_identity()
+            except (AttributeError, TypeError):   # __slots__ or a frozen object: keyed by its fingerprint alone
+                pass
+        return obj
+
+    def code_identity(self) -> dict[str, Any]:
+        """Which code this entry runs: its distribution's name and version; for a third-party plugin from an
+        editable or unversioned install also the sha256 of its top-level package's source (an edit is another
+        identity). The built-ins: topobench's name and version (their caches stay keyed by their fingerprints)."""
+        ident: dict[str, Any] = {"package": self.package, "version": self.version}
+        if self.package != _OWN and (self.version in _UNVERSIONED or _editable(self.package)):
+            ident["source_sha256"] = _source_sha256(self.factory if not isinstance(self.factory, str)
+                                                    else self.load())
+        return ident
 
     def status_text(self) -> str:
         """"ready", or what is missing (for example "needs weights: <file>"). An entry without its own probe
@@ -96,6 +122,8 @@ class Registry:
     def __init__(self) -> None:
         self._entries: dict[str, dict[str, Entry]] = {k: {} for k in KINDS}
         self.broken: list[tuple[str, str]] = []
+        #: refused registrations: (kind, name, "package version" refused, "package version" holding the name)
+        self.refused: list[tuple[str, str, str, str]] = []
         self._package = ("topobench", _own_version())
         #: the plugin manager and its plugins as ``(name, module, (package, version))``, in registration order
         self._pm: pluggy.PluginManager | None = None
@@ -112,8 +140,21 @@ class Registry:
             if not isinstance(getattr(spec, "filename", None), str) or not callable(getattr(spec, "locations", None)):
                 raise ValueError(f"{kind} {name}: weights must be WeightSpec objects "
                                  f"(topobench.plugins.weights), not {type(spec).__name__}")
+        old = self._entries[kind].get(name)
+        replaces = ""
+        if old is not None and old.package != self._package[0]:
+            held, new = f"{old.package} {old.version}", f"{self._package[0]} {self._package[1]}"
+            if not _override_allowed(kind, name):
+                self.refused.append((kind, name, new, held))
+                msg = (f"{kind} {name!r} of {new} refused: the name is registered by {held} (set {OVERRIDE_ENV}="
+                       f"{name} to let {self._package[0]} replace it)")
+                if _strict():
+                    raise UserError(msg)
+                warnings.warn(f"topobench plugin {msg}", PluginLoadWarning, stacklevel=3)
+                return
+            replaces = held
         self._entries[kind][name] = Entry(kind, name, factory, dict(conf or {}), self._package[0],
-                                          self._package[1], status, description, specs)
+                                          self._package[1], status, description, specs, replaces)
 
     def add_descriptor(self, name: str, factory: Callable[..., Any] | str, conf: dict[str, Any] | None = None,
                        *, status: Callable[[dict[str, Any]], str] | None = None, description: str = "",
@@ -200,6 +241,53 @@ def _dist_of(ep: md.EntryPoint) -> tuple[str, str]:
     return dist.metadata["Name"] or "?", dist.version or "?"
 
 
+_OWN = "topobench"
+_UNVERSIONED = {"", "?", "0", "0.0", "0.0.0", "unknown"}
+_SOURCE_MEMO: dict[str, str] = {}
+
+
+def _editable(package: str) -> bool:
+    """Whether ``package`` was installed in editable (develop) mode (PEP 660's ``direct_url.json``)."""
+    try:
+        text = md.distribution(package).read_text("direct_url.json")
+    except md.PackageNotFoundError:
+        return True   # no distribution to name a version: as unversioned
+    if not text:
+        return False
+    import json
+
+    try:
+        return bool(json.loads(text).get("dir_info", {}).get("editable"))
+    except (ValueError, AttributeError):
+        return False
+
+
+def _source_sha256(obj: Any) -> str:
+    """sha256 over the ``.py`` files of the top-level package that defines ``obj`` (names and contents, in
+    sorted order), once per process per package."""
+    import hashlib
+    import sys
+    from pathlib import Path
+
+    top = (getattr(obj, "__module__", None) or getattr(obj, "__name__", "") or "?").split(".")[0]
+    if top in _SOURCE_MEMO:
+        return _SOURCE_MEMO[top]
+    mod = sys.modules.get(top) or importlib.import_module(top)
+    root = Path(getattr(mod, "__file__", "") or ".")
+    files = sorted(root.parent.rglob("*.py")) if root.name == "__init__.py" else [root]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(str(f.relative_to(root.parent)).encode() + b"\0" + f.read_bytes() + b"\0")
+    _SOURCE_MEMO[top] = h.hexdigest()
+    return _SOURCE_MEMO[top]
+
+
+def _override_allowed(kind: str, name: str) -> bool:
+    """Whether :data:`OVERRIDE_ENV` lets a second package replace ``name`` (given as ``name`` or ``kind:name``)."""
+    allowed = {t.strip() for t in os.environ.get(OVERRIDE_ENV, "").split(",") if t.strip()}
+    return name in allowed or f"{kind}:{name}" in allowed
+
+
 def _strict() -> bool:
     return os.environ.get("TOPOBENCH_STRICT_PLUGINS", "").strip().lower() in {"1", "true", "yes"}
 
@@ -230,11 +318,14 @@ def build_registry(*, entry_points: bool = True) -> Registry:
         registry._package = pkg
         caller = pm.subset_hook_caller("topobench_register", remove_plugins=[p for p in pm.get_plugins()
                                                                               if p is not plugin])
+        saved = ({k: dict(v) for k, v in registry._entries.items()}, len(registry.refused))
         try:
             caller(registry=registry)
         except Exception as exc:  # noqa: BLE001
             if plugin is builtin:
                 raise
+            # transactional: a hook that raised halfway leaves none of its names registered
+            registry._entries, registry.refused[saved[1]:] = saved[0], []
             _report_broken(registry, f"{name} ({pkg[0]} {pkg[1]})", exc)
             continue
         registry._plugins.append((name, plugin, pkg))

@@ -20,7 +20,7 @@ from topobench.harness.errors import UserError
 from topobench.harness.specs import Spec  # the declared ranges are data of the specs (plugins declare them)
 
 __all__ = ["Spec", "CORE_SPECS", "CROSS_CHECKS", "check_core", "check_value", "check_plugin_conf", "parse_seeds",
-           "require_names", "check_names", "writable_dir", "output_file", "describe"]
+           "require_names", "check_names", "writable_dir", "cache_writable", "output_file", "describe"]
 
 
 def _p(lo_open: bool = False, hi_open: bool = False) -> Spec:
@@ -28,42 +28,47 @@ def _p(lo_open: bool = False, hi_open: bool = False) -> Spec:
 
 
 #: Every core key of :data:`topobench.harness.host.config.DEFAULTS` with its type and range (paper
-#: ``tab:experimental_parameters``; the sweeps of ``sec:experiments`` lie inside them).
+#: ``tab:experimental_parameters``; the sweeps of ``sec:experiments`` lie inside them). Every size-like key has an
+#: upper bound too, far above any sweep, so that a slip (``filter.n_particles=10**9``: 22 GiB; ``2**63``) is one
+#: line before any work instead of an allocation, an OverflowError or hours of EM.
 CORE_SPECS: dict[str, Spec] = {
-    "map.min_cluster_size": Spec(int, 2),            # HDBSCAN needs clusters of at least two points
-    "map.min_samples": Spec(int, 1),
+    "map.min_cluster_size": Spec(int, 2, 100_000),            # HDBSCAN needs clusters of at least two points
+    "map.min_samples": Spec(int, 1, 100_000),
     "map.tau_diversity": Spec(float, 0.0, 2.0),      # a cosine distance
-    "map.min_representatives": Spec(int, 1),
+    "map.min_representatives": Spec(int, 1, 100_000),
     "map.jpeg_quality": Spec(int, 1, 100),
-    "filter.n_particles": Spec(int, 1),
+    "filter.n_particles": Spec(int, 1, 1_000_000),     # 10**6 particles: ~70 MiB of state
     "filter.beta": _p(),
     "filter.alpha": _p(),                            # eq:fused_log_lik: 0 and 1 are the two pure terms
-    "filter.sigma_g": Spec(float, 0.0, lo_open=True),
+    "filter.sigma_g": Spec(float, 0.0, 1e6, lo_open=True),
     "filter.tau_cl": _p(),
     "filter.tau_vpr": _p(lo_open=True),              # eq:init_vpr_regions takes its logarithm
     "filter.resample_fraction": _p(),
-    "filter.init_noise_factor": Spec(float, 0.0),
-    "filter.pose_regularizer": Spec(float, 0.0),
-    "filter.mode_cell": Spec(float, 0.0, lo_open=True),
+    "filter.init_noise_factor": Spec(float, 0.0, 1e6),
+    "filter.pose_regularizer": Spec(float, 0.0, 1e6),
+    "filter.mode_cell": Spec(float, 0.0, 1e6, lo_open=True),
     "filter.mode": Spec(str, choices=("place", "global")),
-    "references.k": Spec(int, 1),
+    "references.k": Spec(int, 1, 256),                # K + 1 images per FF3D call
     "references.d_min": Spec(float, 0.0, 2.0),       # cosine distances
     "references.d_max": Spec(float, 0.0, 2.0, lo_open=True),
     "appearance.density": Spec(str, choices=("distance1d", "isotropic")),
     "retrieval.index": Spec(str, choices=("exact", "hnsw")),
     "alignment.rotation": Spec(str, choices=("auto", "positions", "headings", "joint")),
-    "alignment.inlier_sigmas": Spec(float, 0.0, lo_open=True),
-    "alignment.prior_scale": Spec(float, 0.0, lo_open=True),      # metres
-    "evaluation.starts": Spec(int, 1),               # start frames per query (harness.running.evaluation)
-    "allom.n_places": Spec(int, 0),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]
-    "allom.places_min": Spec(int, 2),                # Davies–Bouldin compares at least two places
-    "allom.places_max": Spec(int, 2),
-    "allom.n_particles": Spec(int, 1),
+    "alignment.inlier_sigmas": Spec(float, 0.0, 1e6, lo_open=True),
+    "alignment.prior_scale": Spec(float, 0.0, 1e3, lo_open=True),      # metres
+    "evaluation.starts": Spec(int, 1, 10_000),        # start frames per query (harness.running.evaluation)
+    "allom.n_places": Spec(int, 0, 1000),                  # 0: chosen by Davies–Bouldin over [places_min, places_max]
+    "allom.places_min": Spec(int, 2, 200),                # Davies–Bouldin compares at least two places
+    "allom.places_max": Spec(int, 2, 200),          # one K-Means per K in the range
+    "allom.n_particles": Spec(int, 1, 1_000_000),
     "allom.weighting": Spec(str, choices=("exp", "fidelity")),
-    "allom.em_max_iter": Spec(int, 1),
-    "allom.em_tol": Spec(float, 0.0),
-    "allom.pca_max_dim": Spec(int, 1),
-    "allom.window": Spec(float, 0.0, lo_open=True),
+    "allom.em_max_iter": Spec(int, 1, 10_000),
+    "allom.em_tol": Spec(float, 0.0, 1e12),
+    "allom.pca_max_dim": Spec(int, 1, 8192),
+    "allom.window": Spec(float, 0.0, 1e4, lo_open=True),
+    "timeout.descriptor": Spec(float, 0.0, 86400.0),   # seconds per call, 0 = no limit
+    "timeout.ff3d": Spec(float, 0.0, 86400.0),
+    "timeout.method": Spec(float, 0.0, 86400.0),
 }
 
 #: Constraints between keys: (left key, operator, right key). alg:reference_selection needs a non-empty
@@ -112,6 +117,10 @@ def check_plugin_conf(section: str, name: str, cls: Any, conf: Mapping[str, Any]
     for key, spec in (getattr(cls, "conf_specs", None) or {}).items():
         if key in conf and conf[key] is not None and not spec.ok(conf[key]):
             raise UserError(f"--set {section}.{key}={conf[key]!r}: expected {spec.allowed()} (for {section} {name})")
+    for key, value in conf.items():   # an undeclared integer key still fits a 64-bit integer (no OverflowError)
+        if type(value) is int and not -2**63 <= value < 2**63:
+            raise UserError(f"--set {section}.{key}={value}: out of range (for {section} {name}); expected an integer "
+                            "within ±2^63")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -155,6 +164,8 @@ def writable_dir(path: Path, flag: str) -> Path:
     and removed in it or, when it is missing, in the nearest existing folder above it (nothing is created).
     One line naming the flag and the path otherwise."""
     path = Path(path)
+    if path.is_symlink() and not path.exists():
+        raise UserError(f"{flag} {path}: a symbolic link to {os.readlink(path)}, which does not exist")
     if path.exists() and not path.is_dir():
         raise UserError(f"{flag} {path}: exists and is not a directory")
     # probe the directory, or the nearest existing folder above it: nothing is created before the work starts
@@ -171,6 +182,19 @@ def writable_dir(path: Path, flag: str) -> Path:
     except OSError as exc:
         raise UserError(f"{flag} {path}: not a writable directory ({exc.strerror or exc})") from None
     return path
+
+
+def cache_writable(root: Path, flag: str = "--cache-dir") -> None:
+    """Every folder the cache already has under ``root`` (its kinds and their shards) must be writable: a read-only
+    one is refused before any work (one line naming it), not met as a failed write halfway through a grid."""
+    root = Path(root)
+    if not root.is_dir():
+        return
+    for kind in sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink()):
+        for d in (kind, *sorted(p for p in kind.iterdir() if p.is_dir() and not p.is_symlink())):
+            if not os.access(d, os.W_OK | os.X_OK):
+                raise UserError(f"{flag} {root}: the cache folder {d} is read-only; make it writable, point "
+                                "--cache-dir elsewhere, or run with --no-cache")
 
 
 def output_file(path: Path, flag: str = "-o") -> Path:

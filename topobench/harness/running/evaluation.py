@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from topobench.harness.errors import UserError
+from topobench.harness.running import boundary
 from topobench.harness.specs import MethodContext, QueryFrame, Sequence
 from topobench.metrics import SUMMARY_KEYS, pose_errors, summarize
 
@@ -62,12 +63,14 @@ def start_frames(n: int, starts: int) -> list[int]:
 
 
 def _rows(method: Any, deployable: Any, stream: Iterator[QueryFrame], context: MethodContext, timer: Any,
-          truth: dict[int, Any], progress: Callable[[int], None]) -> list[dict[str, Any]]:
-    """One pass of ``method`` over ``stream``: a frames-table row per estimate (pose, ground truth, the frame's
-    stage latencies, the method's flattened diagnostics)."""
+          truth: dict[int, Any], progress: Callable[[int], None], name: str, indices: list[int]
+          ) -> list[dict[str, Any]]:
+    """One pass of ``method`` (registry ``name``) over ``stream`` (query frames ``indices``): a frames-table row
+    per estimate (pose, ground truth, the frame's stage latencies, the method's flattened diagnostics), each
+    checked at the plugin boundary (:func:`~topobench.harness.running.boundary.checked_estimates`)."""
     rows: list[dict[str, Any]] = []
     timer.new_frame()
-    for est in method.localize(deployable, stream, context):
+    for est in boundary.checked_estimates(method.localize(deployable, stream, context), name, indices):
         lat = timer.new_frame()
         ts, gt = truth[est.index]
         row = {"index": est.index, "timestamp": ts, "x": est.pose[0], "y": est.pose[1], "yaw": est.pose[2],
@@ -81,7 +84,7 @@ def _rows(method: Any, deployable: Any, stream: Iterator[QueryFrame], context: M
 
 def evaluate(method: Any, deployable: Any, query: Sequence, stream_of: Callable[[Sequence, int], Iterator[QueryFrame]],
              context: MethodContext, timer: Any, *, starts: int, stride: int, tolerances: tuple[float, float],
-             seed: int | None, progress: Callable[[int, int], None] | None = None
+             seed: int | None, progress: Callable[[int, int], None] | None = None, name: str = ""
              ) -> tuple[pd.DataFrame, dict[str, Any], int]:
     """Localise ``query`` from ``starts`` evenly spread start frames and score each start's frames.
 
@@ -104,7 +107,9 @@ def evaluate(method: Any, deployable: Any, query: Sequence, stream_of: Callable[
         sub = query if first == 0 else dataclasses.replace(query, frames=query.frames[first * stride:])
         ctx = context if k == 0 else dataclasses.replace(
             context, rng=np.random.default_rng([seed if seed is not None else 0, k]))
-        rows = _rows(method, deployable, stream_of(sub, first * stride), ctx, timer, truth, tick)
+        rows = _rows(method, deployable, stream_of(sub, first * stride), ctx, timer, truth, tick,
+                     name or getattr(method, "name", type(method).__name__),
+                     [f.index for f in sub.frames[::stride]])
         done[0] += len(rows)
         return rows
 

@@ -22,6 +22,7 @@ from topobench.geometry import se2
 from topobench.harness.errors import UserError
 from topobench.harness.host.config import DEFAULTS, config_hash, resolve
 from topobench.harness.host.registry import Registry, get_registry
+from topobench.harness.running import boundary
 from topobench.harness.running.evaluation import evaluate
 from topobench.harness.running.evaluation import flat_diag as _flat_diag  # noqa: F401 - its old name
 from topobench.harness.running.inputs import dataset_digest, frame_key, frame_keys, image_hash  # noqa: F401 - re-exported
@@ -73,13 +74,13 @@ def compute_descriptors(descriptor: Descriptor, seq: Sequence, cache: Cache, *, 
                         progress: Progress | None = None) -> np.ndarray:
     """Descriptors of every frame of ``seq`` (rows in frame order), cached by descriptor fingerprint and
     the content of the images."""
-    key = key_of("descriptors", descriptor.fingerprint, frame_keys(seq))
+    key = key_of("descriptors", boundary.code_fingerprint(descriptor), frame_keys(seq))
 
     def compute() -> dict[str, np.ndarray]:
         out = np.zeros((len(seq.frames), descriptor.dim), np.float32)
         for i in range(0, len(seq.frames), batch):
             imgs = [f.load_image() for f in seq.frames[i:i + batch]]
-            out[i:i + len(imgs)] = descriptor.describe(imgs)
+            out[i:i + len(imgs)] = boundary.described(descriptor, imgs)   # bounded in time, checked
             if progress:
                 progress(f"descriptors {descriptor.name} {seq.name}", min(i + batch, len(seq.frames)),
                          len(seq.frames))
@@ -93,7 +94,7 @@ def fit_descriptor(descriptor: Descriptor, map_seqs: list[Sequence], cache: Cach
     if not descriptor.needs_fit:
         return
     hashes = [k for s in map_seqs for k in frame_keys(s)]
-    key = key_of("descriptor-fit", descriptor.fingerprint, hashes, rng_seed)
+    key = key_of("descriptor-fit", boundary.code_fingerprint(descriptor), hashes, rng_seed)
     state = cache.get_arrays("descriptor_fit", key)
     if state is None:
         images = (f.load_image() for s in map_seqs for f in s.frames)
@@ -185,13 +186,14 @@ class Resolved:
             self.entries["ff3d"] = reg.get("ff3d", spec.ff3d)
         confs = {k: e.default_conf() for k, e in self.entries.items()}
         self.core, self.overrides = resolve(spec.sets, confs)
+        boundary.configure(self.core.get("timeout"))   # this process's per-call limits of plugin calls
         self.plugin_conf = {k: {**confs[k], **self.overrides[k]} for k in confs}
 
 
 def _plan(spec: RunSpec, registry: Registry) -> tuple[Resolved, Any, dict[str, Any], dict[str, Any]]:
     res = Resolved(spec, registry)
     method = res.entries["method"].create(**res.overrides["method"])
-    sections = getattr(method, "config_sections", tuple(res.core))
+    sections = getattr(method, "config_sections", tuple(s for s in res.core if s != "timeout"))  # not a result's
     run_config = {"core": {s: res.core[s] for s in sections if s in res.core}, **{
         k: v for k, v in res.plugin_conf.items()}}
     if res.core["evaluation"] != DEFAULTS["evaluation"]:   # not the paper's protocol: another run (not the map's key)
@@ -257,7 +259,7 @@ def plugin_objects(spec: RunSpec, res: Resolved, cache: Cache, progress: Progres
     if spec.ff3d is not None:
         fkey = ("ff3d", spec.ff3d, config_hash(res.plugin_conf["ff3d"]))
         if fkey not in objects:
-            objects[fkey] = res.entries["ff3d"].create(**res.overrides["ff3d"])
+            objects[fkey] = boundary.checked_ff3d(res.entries["ff3d"].create(**res.overrides["ff3d"]), spec.ff3d)
         ff3d = objects[fkey]
     return objects[dkey], objects[desc_key], ff3d
 
@@ -341,19 +343,21 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
     map_descriptor_s = time.perf_counter() - t0
     with timer("descriptor"):
         q_desc = compute_descriptors(descriptor, query, cache, progress=progress) if not map_only else None
+    boundary.check_descriptor_dims(descriptor, map_desc, q_desc)
 
     rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
     image_keys = ImageKeys(cache)
     ff3d_run = CachedFF3D(ff3d, cache, image_keys, timer) if ff3d is not None else None
     context = MethodContext(descriptor=descriptor, ff3d=ff3d_run, rng=rng, config=res.core, cache=cache, timer=timer,
                             dataset=dataset, map_intrinsics=dataset.intrinsics)
-    map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"], descriptor.fingerprint,
+    map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"],
+                     boundary.code_fingerprint(descriptor),
                      ff3d.fingerprint if ff3d is not None else None, dataset.fingerprint,
                      [k for s in map_seqs for k in frame_keys(s)],
                      hashlib.sha256(np.ascontiguousarray(map_desc).tobytes()).hexdigest(),
                      # poses, odometry, timestamps, intrinsics of the map sequences: a corrected pose file
                      # under the same images is another map (the image keys above do not see it)
-                     map_inputs)
+                     map_inputs, *boundary.code_parts(method))   # a third-party method's code: another map
     t0 = time.perf_counter()
 
     def build() -> Path:
@@ -383,7 +387,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
         method, deployable, query, lambda sub, first: _timed(query_stream(sub, q_desc[first:], dataset.query_stride,
                                                                           keys=image_keys), timer, "decode"),
         context, timer, starts=int(res.core["evaluation"]["starts"]), stride=dataset.query_stride,
-        tolerances=dataset.tolerances, seed=spec.seed,
+        tolerances=dataset.tolerances, seed=spec.seed, name=spec.method,
         progress=(lambda k, n: progress(f"localize {spec.method} {spec.query}", k, n)) if progress else None)
     image_keys.flush()
     Cache.release(map_dir)  # a --no-cache build is not kept
@@ -401,7 +405,8 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
               "map_build_s": map_build_s, "total_s": time.perf_counter() - t_start,
               "n_query_frames": n_localised}
     plugins = {"descriptor": descriptor.fingerprint, "ff3d": ff3d.fingerprint if ff3d else None,
-               "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]}}
+               "dataset": dataset.fingerprint, "method": {"name": spec.method, **res.plugin_conf["method"]},
+               "packages": {k: e.code_identity() for k, e in res.entries.items()}}   # distribution, version
     result = RunResult(run, metrics, timing, _provenance(plugins, inputs))
     write_result(out_dir, result, frames)
     return result
