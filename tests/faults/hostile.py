@@ -52,6 +52,19 @@ class HostileDescriptor(Descriptor):
             out = out[:-1]
         elif m == "hang":
             time.sleep(60)
+        elif m == "none":
+            return None
+        elif m == "float16":
+            out = out.astype(np.float16)
+        elif m == "cube":
+            out = out[:, :, None]
+        elif m == "lists":
+            out = out.tolist()
+        elif m == "bool":
+            out = out > 0
+        elif m == "negzero":
+            out[:, :] = 0.0
+            out[:, 0] = -1.0                        # unit rows, all pointing the same way: valid, if useless
         return out
 
 
@@ -86,6 +99,26 @@ class HostileFF3D(FF3DModel):
         elif self.mode == "hang":
             while True:                             # a pure-Python hang (interruptible)
                 pass
+        elif self.mode == "sleep":
+            time.sleep(3600)                        # a blocking call (interrupted by the alarm)
+        elif self.mode == "intposes":
+            return FF3DOutput(np.tile(np.eye(4, dtype=np.int64), (n, 1, 1)))
+        elif self.mode == "confshape":
+            return FF3DOutput(T, np.ones(n + 2))
+        elif self.mode == "rawarray":
+            return T                                # a plain array, not FF3DOutput: allowed
+        elif self.mode == "nanview":
+            T[1] = np.nan                           # an unregistered view: the models' convention, valid
+        elif self.mode == "mirror":
+            T[1, :3, 0] *= -1                       # det −1: a reflection, not a rotation
+        elif self.mode == "lastrow":
+            T[1, 3] = [0.0, 0.0, 1.0, 1.0]
+        elif self.mode == "swallow":
+            for _ in range(50):                     # swallows the first alarms, then gives up
+                try:
+                    time.sleep(3600)
+                except BaseException:
+                    continue
         return FF3DOutput(T)
 
 
@@ -105,6 +138,18 @@ class HostileMethod(VprFF3D):
                 est.index = 99999
             if self.mode == "nanpose" and k == 2:
                 est.pose = np.array([np.nan, 0.0, 0.0])
+            if self.mode == "npindex":
+                est.index = np.int64(est.index)     # a numpy integer index: valid
+            if self.mode == "listpose":
+                est.pose = list(map(float, est.pose))
+            if self.mode == "shortpose" and k == 2:
+                est.pose = np.asarray(est.pose)[:2]
+            if self.mode == "strpose" and k == 2:
+                est.pose = np.array(["a", "b", "c"])
+            if self.mode == "nothing":
+                return
             yield est
             if self.mode == "repeat" and k == 1:
                 yield est
+        if self.mode == "extra":
+            yield est

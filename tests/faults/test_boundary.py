@@ -97,3 +97,24 @@ def test_timeouts_are_validated_shown_and_not_part_of_a_run_id(reg):
     base = RunSpec.probe("vpr-ff3d", "effnet-gem", "opencv-sfm", "synthetic-indoor", {})
     other = RunSpec.probe("vpr-ff3d", "effnet-gem", "opencv-sfm", "synthetic-indoor", {"timeout.ff3d": "5"})
     assert planned_run(base, reg)["config_hash"] == planned_run(other, reg)["config_hash"]
+
+
+def test_descriptor_rows_served_from_a_cache_are_checked_too(reg, tmp_path, monkeypatch):
+    """A cache written before these checks (here: with the per-call check switched off) still holds NaN rows."""
+    from topobench.harness.running import boundary
+
+    monkeypatch.setattr(boundary, "check_descriptors", lambda d, n, out: out)
+    with pytest.raises(boundary.PluginContractError, match="the map descriptors have non-finite"):
+        _run(reg, tmp_path, descriptor__mode="nan", descriptor__dim=24)
+
+
+def test_ff3d_outputs_served_from_a_cache_are_checked_too(reg, tmp_path, monkeypatch):
+    from topobench.harness.running import boundary
+
+    unchecked = boundary.check_ff3d_output
+    monkeypatch.setattr(boundary, "check_ff3d_output", lambda name, n, out: out)
+    first = _run(reg, tmp_path, ff3d__mode="sheared", descriptor__dim=20)     # scored, its outputs cached
+    assert first.timing["ff3d_calls"] > 0
+    monkeypatch.setattr(boundary, "check_ff3d_output", unchecked)
+    with pytest.raises(boundary.PluginContractError, match="not orthonormal"):
+        _run(reg, tmp_path, ff3d__mode="sheared", descriptor__dim=20)

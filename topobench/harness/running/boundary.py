@@ -29,6 +29,7 @@ import math
 import signal
 import threading
 import time
+import weakref
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
@@ -142,25 +143,19 @@ def check_descriptors(descriptor: Any, n_images: int, out: Any) -> np.ndarray:
 
     if arr.ndim != 2 or arr.shape[0] != n_images or (dim is not None and arr.shape[1] != dim):
         raise bad(f"returned shape {tuple(arr.shape)}, expected ({n_images}, {dim})")
-    if not np.issubdtype(arr.dtype, np.floating):
-        raise bad(f"returned dtype {arr.dtype}, expected float32")
-    finite = np.isfinite(arr).all(axis=1)
-    if not finite.all():
-        raise bad(f"returned non-finite values (NaN or inf) in {int((~finite).sum())} row(s)")
-    norms = np.sqrt(np.einsum("ij,ij->i", arr, arr, dtype=np.float64))
-    if (norms == 0).any():
-        raise bad(f"returned {int((norms == 0).sum())} all-zero row(s)")
-    if getattr(descriptor, "unit_norm", True) and (np.abs(norms - 1.0) > _NORM_TOL).any():
-        worst = float(norms[np.argmax(np.abs(norms - 1.0))])
-        raise bad(f"returned rows that are not unit-norm (an L2 norm of {worst:.4g}; the contract is L2-normalised "
-                  "rows, or unit_norm = False)")
-    seen = _dims.setdefault(id(descriptor), arr.shape[1])
+    problem = _rows_problem(arr, getattr(descriptor, "unit_norm", True))
+    if problem:
+        raise bad("returned " + problem)
+    try:   # per object, weakly: a new descriptor that happens to reuse a dead one's id is not compared with it
+        seen = _dims.setdefault(descriptor, arr.shape[1])
+    except TypeError:   # not weak-referenceable (__slots__): the run's map-versus-query check still holds
+        seen = arr.shape[1]
     if seen != arr.shape[1]:
         raise bad(f"returned dimension {arr.shape[1]}, an earlier call {seen}: the dimension changed between calls")
     return arr
 
 
-_dims: dict[int, int] = {}
+_dims: weakref.WeakKeyDictionary[Any, int] = weakref.WeakKeyDictionary()
 
 
 def described(descriptor: Any, images: list[Any]) -> np.ndarray:
@@ -170,8 +165,30 @@ def described(descriptor: Any, images: list[Any]) -> np.ndarray:
     return check_descriptors(descriptor, len(images), out)
 
 
+def _rows_problem(arr: np.ndarray, unit_norm: bool) -> str | None:
+    """What is wrong with descriptor rows ``arr`` (2-D), or None: dtype, non-finite, all-zero, not unit-norm."""
+    if not np.issubdtype(arr.dtype, np.floating):
+        return f"dtype {arr.dtype}, expected float32"
+    finite = np.isfinite(arr).all(axis=1)
+    if not finite.all():
+        return f"non-finite values (NaN or inf) in {int((~finite).sum())} row(s)"
+    norms = np.sqrt(np.einsum("ij,ij->i", arr, arr, dtype=np.float64))
+    if (norms == 0).any():
+        return f"{int((norms == 0).sum())} all-zero row(s)"
+    if unit_norm and (np.abs(norms - 1.0) > _NORM_TOL).any():
+        worst = float(norms[np.argmax(np.abs(norms - 1.0))])
+        return (f"rows that are not unit-norm (an L2 norm of {worst:.4g}; the contract is L2-normalised rows, or "
+                "unit_norm = False)")
+    return None
+
+
 def check_descriptor_dims(descriptor: Any, map_desc: np.ndarray, q_desc: np.ndarray | None) -> None:
-    """The map's and the query's descriptors of one run (cached ones included) have the descriptor's one ``dim``."""
+    """The map's and the query's descriptors of one run, cached ones included (a cache written before these checks,
+    or by another process), have the descriptor's one ``dim`` and valid rows: a few ms once per run."""
+    for what, arr in (("map", map_desc), ("query", q_desc)):
+        problem = None if arr is None else _rows_problem(arr, getattr(descriptor, "unit_norm", True))
+        if problem:
+            raise PluginContractError(f"descriptor {_name(descriptor)!r}: the {what} descriptors have {problem}")
     dims = {int(map_desc.shape[1])} | ({int(q_desc.shape[1])} if q_desc is not None else set())
     dim = getattr(descriptor, "dim", None)
     if len(dims) > 1 or (dim is not None and dims != {dim}):

@@ -358,7 +358,7 @@ def execute_run(spec: RunSpec, *, out_dir: Path, cache: Cache, registry: Registr
 
     rng = np.random.default_rng(spec.seed if spec.seed is not None else 0)
     image_keys = ImageKeys(cache)
-    ff3d_run = CachedFF3D(ff3d, cache, image_keys, timer) if ff3d is not None else None
+    ff3d_run = None if ff3d is None else boundary.checked_ff3d(CachedFF3D(ff3d, cache, image_keys, timer), spec.ff3d)
     context = MethodContext(descriptor=descriptor, ff3d=ff3d_run, rng=rng, config=res.core, cache=cache, timer=timer,
                             dataset=dataset, map_intrinsics=dataset.intrinsics)
     map_key = key_of("map", spec.method, res.plugin_conf["method"], run_config["core"],
