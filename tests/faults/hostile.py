@@ -114,7 +114,7 @@ class HostileFF3D(FF3DModel):
         elif self.mode == "lastrow":
             T[1, 3] = [0.0, 0.0, 1.0, 1.0]
         elif self.mode == "swallow":
-            for _ in range(50):                     # swallows the first alarms, then gives up
+            for _ in range(5):                      # swallows the first alarms, then gives up
                 try:
                     time.sleep(3600)
                 except BaseException:

@@ -118,3 +118,12 @@ def test_ff3d_outputs_served_from_a_cache_are_checked_too(reg, tmp_path, monkeyp
     monkeypatch.setattr(boundary, "check_ff3d_output", unchecked)
     with pytest.raises(boundary.PluginContractError, match="not orthonormal"):
         _run(reg, tmp_path, ff3d__mode="sheared", descriptor__dim=20)
+
+
+def test_a_call_that_swallows_its_alarms_still_fails_as_timed_out(reg, tmp_path):
+    from topobench.harness.running.boundary import PluginTimeout
+
+    t0 = time.monotonic()
+    with pytest.raises(PluginTimeout, match="ran past its timeout of 0.3 s"):
+        _run(reg, tmp_path, ff3d__mode="swallow", timeout__ff3d=0.3)
+    assert time.monotonic() - t0 < 60

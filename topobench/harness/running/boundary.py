@@ -15,7 +15,8 @@ plugin and what was wrong (the run fails with it: exit 1, like any failed run):
 Time (``timeout.descriptor``, ``timeout.ff3d``, ``timeout.method`` in seconds, 0 = no limit): a ``describe`` call
 (one batch), an ``infer`` call and a method's step to its next estimate that run past their limit raise
 :class:`PluginTimeout` in the process that runs them (``SIGALRM`` through ``setitimer``, re-sent every second
-until the call gives up, so a plugin that swallows one alarm gets the next). The worker process then ends
+until the call gives up, so a plugin that swallows one alarm gets the next; a call that swallows them all and
+returns late fails all the same). The worker process then ends
 normally and reports the failure, which counts for ``--retries`` like a crash; no process is left behind. A
 call stuck in native code that never returns to Python is beyond this (the alarm is handled when it does).
 
@@ -96,13 +97,17 @@ def deadline(kind: str, plugin: str, call: str) -> Iterator[None]:
         return
     if not _stack:
         signal.signal(signal.SIGALRM, _on_alarm)
-    _stack.append((time.monotonic() + seconds, kind, plugin, call))
+    end = time.monotonic() + seconds
+    _stack.append((end, kind, plugin, call))
     _arm()
+    message = (f"{kind} {plugin!r}: {call} ran past its timeout of {seconds:g} s (timeout.{kind}; --set "
+               f"timeout.{kind}=SECONDS, 0 for none)")
     try:
         yield
+        if time.monotonic() > end:   # it swallowed the alarms and returned late: still past its timeout
+            raise PluginTimeout(message)
     except _Alarm:
-        raise PluginTimeout(f"{kind} {plugin!r}: {call} ran past its timeout of {seconds:g} s "
-                            f"(timeout.{kind}; --set timeout.{kind}=SECONDS, 0 for none)") from None
+        raise PluginTimeout(message) from None
     finally:   # the alarm blocked meanwhile: one that fires now must not escape from here
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
         _stack.pop()
