@@ -54,10 +54,12 @@ def test_a_read_only_cache_folder_is_refused_up_front(bench, tmp_path, monkeypat
     assert not (tmp_path / "out").exists() and sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["ff3d"]
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
-def test_sigterm_and_sighup_end_bench_like_ctrl_c(tmp_path, sig, code):
+@pytest.mark.parametrize(("sig", "code", "times"), [(signal.SIGTERM, 143, 1), (signal.SIGHUP, 129, 1),
+                                                   (signal.SIGTERM, 143, 2)])
+def test_sigterm_and_sighup_end_bench_like_ctrl_c(tmp_path, sig, code, times):
     """The signal goes to bench's own pid only (``kill PID``; a terminal's hang-up): its world-rendering children
-    must end with it and the staging directory must go."""
+    must end with it and the staging directory must go. A second SIGTERM right after the first (a supervisor
+    that insists) does not cut the cleanup short with a traceback."""
     err = tmp_path / "stderr.txt"
     args = ["run", "--method", "vpr-ff3d", "--query", "night", "--seeds", "0", *SMALL,
             "--set", "dataset.route_fraction=1.0", "--set", "dataset.seed=11",
@@ -70,7 +72,9 @@ def test_sigterm_and_sighup_end_bench_like_ctrl_c(tmp_path, sig, code):
         time.sleep(0.2)
     time.sleep(0.3)
     assert proc.poll() is None, err.read_text()[-3000:]
-    os.kill(proc.pid, sig)
+    for _ in range(times):
+        os.kill(proc.pid, sig)
+        time.sleep(0.05)
     rc = proc.wait(120)
     text = err.read_text()
     assert rc == code, text[-3000:]

@@ -88,8 +88,20 @@ def _after_fork_in_child() -> None:
 
 
 def _on_sigint(signum, frame) -> None:  # noqa: ANN001 - a signal handler
-    _STATE["interrupted"] = True
-    _STATE["signal"] = signum
+    """Ctrl-C, SIGTERM or SIGHUP: unwind as KeyboardInterrupt (temporary directories are removed on the way). A
+    signal sent to bench's pid alone (``kill PID``) is passed on to its worker processes as the SIGINT a Ctrl-C
+    gives the whole group; a second signal within 5 s of the first is not raised again, so that it does not cut
+    the cleanup short (a later one is: a cleanup that hangs can still be interrupted)."""
+    now = time.monotonic()
+    if _STATE["interrupted"] and now - float(_STATE.get("since") or 0.0) < 5.0:  # type: ignore[arg-type]
+        return
+    _STATE.update(interrupted=True, signal=signum, since=now)
+    if signum != signal.SIGINT:
+        import multiprocessing
+
+        for child in multiprocessing.active_children():
+            with contextlib.suppress(OSError):
+                os.kill(child.pid, signal.SIGINT)
     raise KeyboardInterrupt
 
 
