@@ -48,7 +48,7 @@ def test_show_config_toml_is_complete_and_reads_back_to_itself(tmp_path):
     assert data["method"] == ["ours", "ours-headings", "allom", "vpr-ff3d"] and data["seeds"] == [0, 1, 2]
     assert {f"{s}.{k}" for s, t in data["set"].items() for k in t} == set(flatten(DEFAULTS))
     assert data["set"]["filter"]["n_particles"] == 200 and data["set"]["references"]["k"] == 9
-    assert "# a finite number > 0; Table 1's value; it cancels exactly" in proc.stdout  # the comments
+    assert "# a finite number in (0, 1e+06]; Table 1's value; it cancels exactly" in proc.stdout  # the comments
     (tmp_path / "full.toml").write_text(proc.stdout)
     again = run_bench("run", "--config", "full.toml", "--show-config", "--format", "toml", cwd=tmp_path)
     assert again.returncode == 0, again.stderr
