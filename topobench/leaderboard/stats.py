@@ -17,26 +17,25 @@ __all__ = ["bootstrap_cell", "frame_errors", "start_errors"]
 KEYS = ("ep_mean", "ep_median", "ep_p90", "eth_mean", "eth_median", "eth_p90", "auc")
 
 
-def frame_errors(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """The evaluated frames' (e_p, e_θ) of a stored run (the initialising frame excluded, as the metrics)."""
+def _evaluated_frames(path: str | Path) -> pd.DataFrame:
+    """A stored run's frames table, evaluated frames only (the initialising frame excluded, as the metrics)."""
     file = Path(path) / "frames.csv"
     if not file.exists():
         raise UserError(f"--ci needs the frames table of every run; {file} is missing")
     f = pd.read_csv(file)
-    if "evaluated" in f:
-        f = f[f["evaluated"].astype(bool)]
+    return f[f["evaluated"].astype(bool)] if "evaluated" in f else f
+
+
+def frame_errors(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluated frames' (e_p, e_θ) of a stored run (the initialising frame excluded, as the metrics)."""
+    f = _evaluated_frames(path)
     return f["e_p"].to_numpy(float), f["e_theta_deg"].to_numpy(float)
 
 
 def start_errors(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
     """The evaluated frames' (e_p, e_θ) of a stored run, one pair per start (``evaluation.starts``; a run
     without a ``start`` column has one start)."""
-    file = Path(path) / "frames.csv"
-    if not file.exists():
-        raise UserError(f"--ci needs the frames table of every run; {file} is missing")
-    f = pd.read_csv(file)
-    if "evaluated" in f:
-        f = f[f["evaluated"].astype(bool)]
+    f = _evaluated_frames(path)
     if "start" not in f:
         return [(f["e_p"].to_numpy(float), f["e_theta_deg"].to_numpy(float))]
     return [(g["e_p"].to_numpy(float), g["e_theta_deg"].to_numpy(float)) for _, g in f.groupby("start", sort=True)]
