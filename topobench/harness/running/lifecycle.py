@@ -129,7 +129,15 @@ def install() -> None:
 
 def exit_status() -> tuple[int, str]:
     """The exit code and line of an interrupt: 130 for Ctrl-C, 128 + N for another signal N (SIGTERM 143,
-    SIGHUP 129), as a shell reports a process that signal ended."""
+    SIGHUP 129), as a shell reports a process that signal ended.
+
+    ``bench`` calls it when it ends after an interrupt, its cleanup done; from then on SIGTERM and SIGHUP are
+    ignored. Otherwise a supervisor's second signal could arrive during the interpreter's finalisation, which
+    restores the default handlers, and end ``bench`` by the signal (status −15) instead of its exit code."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in _TERMINATING:
+            with contextlib.suppress(OSError, ValueError):
+                signal.signal(sig, signal.SIG_IGN)
     signum = int(_STATE.get("signal") or signal.SIGINT)
     if signum == signal.SIGINT:
         return 130, "bench: interrupted"
