@@ -100,14 +100,17 @@ def deadline(kind: str, plugin: str, call: str) -> Iterator[None]:
     end = time.monotonic() + seconds
     _stack.append((end, kind, plugin, call))
     _arm()
-    message = (f"{kind} {plugin!r}: {call} ran past its timeout of {seconds:g} s (timeout.{kind}; --set "
-               f"timeout.{kind}=SECONDS, 0 for none)")
+
+    def timed_out() -> PluginTimeout:   # built only when it happens: this guards every estimate of a run
+        return PluginTimeout(f"{kind} {plugin!r}: {call} ran past its timeout of {seconds:g} s (timeout.{kind}; "
+                             f"--set timeout.{kind}=SECONDS, 0 for none)")
+
     try:
         yield
         if time.monotonic() > end:   # it swallowed the alarms and returned late: still past its timeout
-            raise PluginTimeout(message)
+            raise timed_out()
     except _Alarm:
-        raise PluginTimeout(message) from None
+        raise timed_out() from None
     finally:   # the alarm blocked meanwhile: one that fires now must not escape from here
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
         _stack.pop()
